@@ -1,0 +1,80 @@
+//! `cassie-codegen generate | check [--root DIR]`
+//!
+//! `generate` rewrites generated files whose bytes changed; `check` writes nothing and exits 1,
+//! naming each stale file and the command to run, when committed code does not match the specs.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+const USAGE: &str = "usage: cassie-codegen <generate|check> [--root <workspace root>]";
+
+fn main() -> ExitCode {
+    let mut args = std::env::args().skip(1);
+    let mut cmd = None;
+    let mut root = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--root" => match args.next() {
+                Some(r) => root = PathBuf::from(r),
+                None => {
+                    eprintln!("--root needs a directory\n{USAGE}");
+                    return ExitCode::from(2);
+                }
+            },
+            "generate" | "check" if cmd.is_none() => cmd = Some(a),
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                return ExitCode::SUCCESS;
+            }
+            other => {
+                eprintln!("unexpected argument `{other}`\n{USAGE}");
+                return ExitCode::from(2);
+            }
+        }
+    }
+    let root = root.canonicalize().unwrap_or(root);
+    match cmd.as_deref() {
+        Some("generate") => match cassie_codegen::generate(&root)
+            .and_then(|files| cassie_codegen::write_changed(&root, &files))
+        {
+            Ok(touched) if touched.is_empty() => {
+                println!("codegen: generated code is up to date");
+                ExitCode::SUCCESS
+            }
+            Ok(touched) => {
+                for p in touched {
+                    println!("codegen: wrote {}", p.display());
+                }
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("{}", cassie_codegen::render(&e));
+                ExitCode::FAILURE
+            }
+        },
+        Some("check") => match cassie_codegen::check(&root) {
+            Ok(stale) if stale.is_empty() => {
+                println!("codegen: committed generated code matches the specs");
+                ExitCode::SUCCESS
+            }
+            Ok(stale) => {
+                for s in &stale {
+                    eprintln!("codegen: stale: {s}");
+                }
+                eprintln!(
+                    "codegen: committed generated code does not match the specs; run \
+                     `cargo xtask codegen` (or `cargo build`) and commit generated/"
+                );
+                ExitCode::FAILURE
+            }
+            Err(e) => {
+                eprintln!("{}", cassie_codegen::render(&e));
+                ExitCode::FAILURE
+            }
+        },
+        _ => {
+            eprintln!("{USAGE}");
+            ExitCode::from(2)
+        }
+    }
+}

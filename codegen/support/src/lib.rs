@@ -1,0 +1,14 @@
+//! Runtime-free support code shared by every generated solver.
+//!
+//! Generated modules hold only what is specific to one spec (dimensions, sparsity patterns,
+//! index maps, unrolled value kernels). Everything that is the same for every spec lives here
+//! and is unit-tested here: the QP data layout, the MPC input/plan types, plan extraction and
+//! the Clarabel backend.
+
+pub mod clarabel_backend;
+pub mod mpc;
+pub mod qp;
+
+pub use clarabel_backend::{ClarabelQp, SolveError, SolveInfo, SolveStatus};
+pub use mpc::{GeneratedMpc, Halfspace, MpcInput, MpcLayout, MpcPlan, Tunable, Weights};
+pub use qp::{QpStructure, QpValues, RowBlock};

@@ -1,0 +1,7 @@
+//! Generated solvers for the Cassie avoidance toolchain.
+//!
+//! Everything under `mpc/` is written by `cassie-codegen` from `specs/mpc/*.toml` and committed;
+//! it is never edited by hand (`generated/build.rs` would overwrite it, and the freshness check
+//! in the test command fails on any difference). This file is the only hand-written part.
+
+pub mod mpc;
