@@ -4,4 +4,6 @@
 //! it is never edited by hand (`generated/build.rs` would overwrite it, and the freshness check
 //! in the test command fails on any difference). This file is the only hand-written part.
 
+// Formatted by prettyplease at generation time; rustfmt must not touch it (byte freshness).
+#[rustfmt::skip]
 pub mod mpc;

@@ -20,9 +20,18 @@ pub type Plan = cassie_support::MpcPlan<NODES, MAX_STEPS>;
 /// The standing MPC (planner while standing, mode-switch monitor always).
 pub static STAND: &Mpc = &stand::QP;
 /// The stepping MPC for a stance side and phase node, if the spec generated it.
-pub fn step(stance: cassie_support::mpc::StanceSide, phase_node: usize) -> Option<&'static Mpc> {
+pub fn step(
+    stance: cassie_support::mpc::StanceSide,
+    phase_node: usize,
+) -> Option<&'static Mpc> {
     step::INSTANCES
         .iter()
         .copied()
-        .find(|m| m.kind == cassie_support::mpc::VariantKind::Step { stance, phase_node })
+        .find(|m| {
+            m.kind
+                == cassie_support::mpc::VariantKind::Step {
+                    stance,
+                    phase_node,
+                }
+        })
 }

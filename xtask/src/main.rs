@@ -1,0 +1,722 @@
+//! Project automation: `cargo xtask <setup | test | demo | codegen [--check]>`.
+//!
+//! Std only on purpose: this must build and run on a fresh machine before anything else is
+//! provisioned, and it is the one place that knows how the external components are obtained.
+
+use std::env;
+use std::ffi::OsString;
+use std::fmt;
+use std::fs;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode, Stdio};
+use std::time::Instant;
+
+const MUJOCO_VERSION: &str = "3.17.0";
+const CASADI_VERSION: &str = "3.8.2";
+/// A real libmujoco.so.3.17.0 is several MB; anything much smaller is a truncated copy.
+const MUJOCO_MIN_BYTES: u64 = 4 << 20;
+/// Debian packages every build needs: cmake (and make, its default generator) for OSQP's
+/// bundled C sources, pkg-config for native build scripts, DejaVu for the plots' text.
+const APT_PACKAGES: &[&str] = &["cmake", "make", "pkg-config", "fonts-dejavu-core"];
+/// Shared objects libmujoco may need at load time, with the Debian packages providing them.
+/// Only the ones `ldd` reports missing get installed.
+const SONAME_PACKAGES: &[(&str, &str)] = &[
+    ("libGL.so.1", "libgl1"),
+    ("libOpenGL.so.0", "libopengl0"),
+    ("libEGL.so.1", "libegl1"),
+    ("libglib-2.0.so.0", "libglib2.0-0"),
+    ("libX11.so.6", "libx11-6"),
+    ("libstdc++.so.6", "libstdc++6"),
+    ("libgcc_s.so.1", "libgcc-s1"),
+    ("libgomp.so.1", "libgomp1"),
+];
+
+const USAGE: &str = "\
+usage: cargo xtask <command>
+
+commands:
+  setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv
+  test               setup, codegen --check, cargo fmt --check, the workspace tests
+  demo               setup, run the mode-switch scenario, print the plots it wrote
+  codegen [--check]  regenerate the committed code under generated/ (or check it is fresh)";
+
+fn main() -> ExitCode {
+    let args: Vec<String> = env::args().skip(1).collect();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let root = workspace_root();
+    let result = match args.as_slice() {
+        ["setup"] => setup(&root),
+        ["test"] => test(&root),
+        ["demo"] => demo(&root),
+        ["codegen"] => codegen(&root, false),
+        ["codegen", "--check"] => codegen(&root, true),
+        [] | ["help" | "-h" | "--help"] => {
+            println!("{USAGE}");
+            Ok(())
+        }
+        _ => {
+            eprintln!("error: unknown arguments {args:?}\n\n{USAGE}");
+            return ExitCode::from(2);
+        }
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("{error}");
+            ExitCode::from(error.code)
+        }
+    }
+}
+
+/// The workspace root: the parent of this crate's manifest directory.
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives one level below the workspace root")
+        .to_path_buf()
+}
+
+/// A failed step: which step, what went wrong (command and its stderr), and the exit code to use.
+#[derive(Debug)]
+struct Error {
+    step: String,
+    message: String,
+    code: u8,
+}
+
+impl Error {
+    fn new(step: &str, message: impl Into<String>) -> Self {
+        Error {
+            step: step.to_string(),
+            message: message.into(),
+            code: 1,
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "error: xtask step `{}` failed: {}",
+            self.step, self.message
+        )
+    }
+}
+
+/// Shell-like rendering of a command, for error messages.
+fn describe(cmd: &Command) -> String {
+    let mut parts = vec![cmd.get_program().to_string_lossy().into_owned()];
+    parts.extend(cmd.get_args().map(|a| a.to_string_lossy().into_owned()));
+    parts.join(" ")
+}
+
+/// Runs `cmd` with output captured and returns its stdout; a failure names the step, the
+/// command and its stderr.
+fn run_captured(step: &str, cmd: &mut Command) -> Result<String, Error> {
+    let output = cmd
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|e| Error::new(step, format!("could not start `{}`: {e}", describe(cmd))))?;
+    if output.status.success() {
+        return Ok(String::from_utf8_lossy(&output.stdout).into_owned());
+    }
+    let mut text = String::from_utf8_lossy(&output.stderr).trim().to_string();
+    if text.is_empty() {
+        text = String::from_utf8_lossy(&output.stdout).trim().to_string();
+    }
+    if text.is_empty() {
+        text = "(no output)".to_string();
+    }
+    Err(Error::new(
+        step,
+        format!(
+            "`{}` exited with {}\n--- its stderr ---\n{text}",
+            describe(cmd),
+            output.status
+        ),
+    ))
+}
+
+/// Runs `cmd` attached to the terminal (build and test output stream through) and passes a
+/// non-zero exit code on.
+fn run_streamed(step: &str, cmd: &mut Command) -> Result<(), Error> {
+    let status = cmd
+        .status()
+        .map_err(|e| Error::new(step, format!("could not start `{}`: {e}", describe(cmd))))?;
+    if status.success() {
+        return Ok(());
+    }
+    let mut error = Error::new(step, format!("`{}` exited with {status}", describe(cmd)));
+    // Keep the child's own exit code (nextest uses distinct codes); signals become 1.
+    error.code = status
+        .code()
+        .and_then(|c| u8::try_from(c).ok())
+        .filter(|&c| c != 0)
+        .unwrap_or(1);
+    Err(error)
+}
+
+/// `cargo` (the one that launched us, if known) run from the workspace root, with
+/// `CASSIE_ROOT` set so tests and tools agree on where the workspace is.
+fn cargo(root: &Path) -> Command {
+    let mut cmd = Command::new(env::var_os("CARGO").unwrap_or_else(|| OsString::from("cargo")));
+    cmd.current_dir(root).env("CASSIE_ROOT", root);
+    cmd
+}
+
+/// The Python used to fetch the wheel and create the venv (`PYTHON` overrides `python3`).
+fn python() -> OsString {
+    env::var_os("PYTHON").unwrap_or_else(|| OsString::from("python3"))
+}
+
+/// Prints one status line for a setup step.
+fn report(step: &str, status: &str) {
+    println!("setup: {step:<16} {status}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// setup
+
+fn setup(root: &Path) -> Result<(), Error> {
+    let start = Instant::now();
+    let mut apt = Apt::default();
+    step_apt_packages(&mut apt)?;
+    step_mujoco(root)?;
+    step_mujoco_load_deps(root, &mut apt)?;
+    step_venv(root)?;
+    println!("setup: done in {:.1} s", start.elapsed().as_secs_f64());
+    Ok(())
+}
+
+/// Debian package installation; runs `apt-get update` at most once, and only when something
+/// must actually be installed.
+#[derive(Default)]
+struct Apt {
+    updated: bool,
+}
+
+impl Apt {
+    /// Whether `pkg` is installed (`dpkg -s` also succeeds for removed-but-configured packages,
+    /// hence the status check).
+    fn installed(pkg: &str) -> bool {
+        Command::new("dpkg")
+            .args(["-s", pkg])
+            .stdin(Stdio::null())
+            .stderr(Stdio::null())
+            .output()
+            .map(|o| {
+                o.status.success()
+                    && String::from_utf8_lossy(&o.stdout).contains("Status: install ok installed")
+            })
+            .unwrap_or(false)
+    }
+
+    fn install(&mut self, step: &str, pkgs: &[&str]) -> Result<(), Error> {
+        let list = pkgs.join(" ");
+        if Command::new("dpkg").arg("--version").output().is_err() {
+            return Err(Error::new(
+                step,
+                format!("this is not a Debian system (no dpkg); install the equivalent of: {list}"),
+            ));
+        }
+        // apt needs root; use passwordless sudo if there is one, else say what to run.
+        let sudo = if is_root() {
+            false
+        } else if Command::new("sudo")
+            .args(["-n", "true"])
+            .stdin(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+        {
+            true
+        } else {
+            return Err(Error::new(
+                step,
+                format!(
+                    "missing Debian packages and not running as root; install them with\n    \
+                     sudo apt-get update && sudo apt-get install -y {list}\nthen re-run `cargo xtask setup`"
+                ),
+            ));
+        };
+        let apt_get = |args: &[&str]| {
+            let mut cmd = if sudo {
+                let mut c = Command::new("sudo");
+                c.args(["-n", "apt-get"]);
+                c
+            } else {
+                Command::new("apt-get")
+            };
+            // Non-interactive, and wait for a concurrent apt/dpkg instead of failing at once.
+            cmd.env("DEBIAN_FRONTEND", "noninteractive")
+                .args(["-o", "DPkg::Lock::Timeout=300", "-q"])
+                .args(args);
+            cmd
+        };
+        if !self.updated {
+            report(step, "running apt-get update");
+            run_captured(step, &mut apt_get(&["update"]))?;
+            self.updated = true;
+        }
+        report(step, &format!("installing {list}"));
+        let mut args = vec!["install", "-y", "--no-install-recommends"];
+        args.extend_from_slice(pkgs);
+        run_captured(step, &mut apt_get(&args))?;
+        if let Some(pkg) = pkgs.iter().find(|p| !Apt::installed(p)) {
+            return Err(Error::new(
+                step,
+                format!("apt-get install succeeded but `dpkg -s {pkg}` says it is not installed"),
+            ));
+        }
+        Ok(())
+    }
+}
+
+fn is_root() -> bool {
+    Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0")
+}
+
+fn step_apt_packages(apt: &mut Apt) -> Result<(), Error> {
+    let step = "apt packages";
+    let missing: Vec<&str> = APT_PACKAGES
+        .iter()
+        .copied()
+        .filter(|p| !Apt::installed(p))
+        .collect();
+    if missing.is_empty() {
+        report(
+            step,
+            &format!("ok (already present): {}", APT_PACKAGES.join(", ")),
+        );
+        return Ok(());
+    }
+    apt.install(step, &missing)?;
+    report(step, &format!("installed {}", missing.join(", ")));
+    Ok(())
+}
+
+fn mujoco_lib_dir(root: &Path) -> PathBuf {
+    root.join(".deps/mujoco/lib")
+}
+
+fn mujoco_lib_name() -> String {
+    format!("libmujoco.so.{MUJOCO_VERSION}")
+}
+
+/// Checks the unpacked library: an ELF file of plausible size, and the `libmujoco.so` link
+/// pointing at it. Returns what is wrong, if anything.
+fn mujoco_problem(lib_dir: &Path) -> Option<String> {
+    let lib = lib_dir.join(mujoco_lib_name());
+    let size = match fs::metadata(&lib) {
+        Ok(m) => m.len(),
+        Err(_) => return Some(format!("{} is missing", lib.display())),
+    };
+    if size < MUJOCO_MIN_BYTES {
+        return Some(format!(
+            "{} is only {size} bytes (expected at least {MUJOCO_MIN_BYTES})",
+            lib.display()
+        ));
+    }
+    let mut magic = [0u8; 4];
+    let is_elf = fs::File::open(&lib)
+        .and_then(|mut f| f.read_exact(&mut magic))
+        .is_ok()
+        && magic == *b"\x7fELF";
+    if !is_elf {
+        return Some(format!("{} is not an ELF shared object", lib.display()));
+    }
+    let link = lib_dir.join("libmujoco.so");
+    match fs::read_link(&link) {
+        Ok(target) if target == Path::new(&mujoco_lib_name()) => None,
+        Ok(target) => Some(format!("{} points at {}", link.display(), target.display())),
+        Err(_) => Some(format!("{} is not a symlink", link.display())),
+    }
+}
+
+fn step_mujoco(root: &Path) -> Result<(), Error> {
+    let step = "mujoco";
+    let lib_dir = mujoco_lib_dir(root);
+    if mujoco_problem(&lib_dir).is_none() {
+        report(
+            step,
+            &format!(
+                "ok (already present): .deps/mujoco/lib/{}",
+                mujoco_lib_name()
+            ),
+        );
+        return Ok(());
+    }
+    let (wheel, origin) = mujoco_wheel(root)?;
+    fs::create_dir_all(&lib_dir)
+        .map_err(|e| Error::new(step, format!("cannot create {}: {e}", lib_dir.display())))?;
+
+    // Unpack just the library, to a temporary name first so an interrupted run leaves no
+    // half-written file under the final name.
+    let lib = lib_dir.join(mujoco_lib_name());
+    let partial = lib_dir.join(format!("{}.partial", mujoco_lib_name()));
+    let member = format!("mujoco/{}", mujoco_lib_name());
+    const UNZIP: &str = "import shutil, sys, zipfile\n\
+        whl, member, dest = sys.argv[1:4]\n\
+        with zipfile.ZipFile(whl) as z, z.open(member) as src, open(dest, 'wb') as dst:\n    \
+            shutil.copyfileobj(src, dst)\n";
+    run_captured(
+        step,
+        Command::new(python())
+            .args(["-c", UNZIP])
+            .arg(&wheel)
+            .arg(&member)
+            .arg(&partial),
+    )
+    .map_err(|mut e| {
+        e.message.push_str(&format!(
+            "\n(if the cached wheel is corrupt, delete {})",
+            wheel.display()
+        ));
+        e
+    })?;
+    fs::rename(&partial, &lib)
+        .map_err(|e| Error::new(step, format!("cannot move library into place: {e}")))?;
+
+    // libmujoco.so -> libmujoco.so.3.17.0 (relative, so the tree can move).
+    let link = lib_dir.join("libmujoco.so");
+    if fs::symlink_metadata(&link).is_ok() {
+        fs::remove_file(&link)
+            .map_err(|e| Error::new(step, format!("cannot replace {}: {e}", link.display())))?;
+    }
+    std::os::unix::fs::symlink(mujoco_lib_name(), &link)
+        .map_err(|e| Error::new(step, format!("cannot create {}: {e}", link.display())))?;
+
+    if let Some(problem) = mujoco_problem(&lib_dir) {
+        return Err(Error::new(step, format!("after unpacking: {problem}")));
+    }
+    let size = fs::metadata(&lib).map(|m| m.len()).unwrap_or(0);
+    report(
+        step,
+        &format!(
+            "unpacked .deps/mujoco/lib/{} ({:.1} MB) from {origin} {}",
+            mujoco_lib_name(),
+            size as f64 / 1e6,
+            wheel.file_name().unwrap_or_default().to_string_lossy()
+        ),
+    );
+    Ok(())
+}
+
+/// The `mujoco==3.17.0` wheel for this platform: from `.deps/cache/` if an earlier run kept
+/// it, else downloaded there from PyPI with pip. Also says which of the two it was.
+fn mujoco_wheel(root: &Path) -> Result<(PathBuf, &'static str), Error> {
+    let step = "mujoco";
+    let cache = root.join(".deps/cache");
+    let prefix = format!("mujoco-{MUJOCO_VERSION}-");
+    let find = |dir: &Path| -> Option<PathBuf> {
+        let mut wheels: Vec<PathBuf> = fs::read_dir(dir)
+            .ok()?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let name = p.file_name().unwrap_or_default().to_string_lossy();
+                name.starts_with(&prefix)
+                    && name.ends_with(".whl")
+                    && name.contains("manylinux")
+                    && name.contains(env::consts::ARCH)
+            })
+            .collect();
+        wheels.sort();
+        wheels.pop()
+    };
+    if let Some(wheel) = find(&cache) {
+        return Ok((wheel, "cached"));
+    }
+    // Download into a scratch folder, then move the finished wheel into the cache.
+    let incoming = cache.join("incoming");
+    let _ = fs::remove_dir_all(&incoming);
+    fs::create_dir_all(&incoming)
+        .map_err(|e| Error::new(step, format!("cannot create {}: {e}", incoming.display())))?;
+    report(
+        step,
+        &format!("downloading mujoco=={MUJOCO_VERSION} wheel from PyPI"),
+    );
+    run_captured(
+        step,
+        Command::new(python())
+            .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:"])
+            .args(["--disable-pip-version-check", "--no-input", "--quiet"])
+            .arg(format!("mujoco=={MUJOCO_VERSION}"))
+            .arg("-d")
+            .arg(&incoming),
+    )?;
+    let downloaded = find(&incoming).ok_or_else(|| {
+        Error::new(
+            step,
+            format!(
+                "pip downloaded no manylinux {} wheel into {}",
+                env::consts::ARCH,
+                incoming.display()
+            ),
+        )
+    })?;
+    let wheel = cache.join(downloaded.file_name().unwrap_or_default());
+    fs::rename(&downloaded, &wheel)
+        .map_err(|e| Error::new(step, format!("cannot move wheel into cache: {e}")))?;
+    let _ = fs::remove_dir_all(&incoming);
+    Ok((wheel, "downloaded"))
+}
+
+/// Makes sure every shared object libmujoco needs at load time resolves (`ldd`), installing
+/// the Debian packages for any that do not.
+fn step_mujoco_load_deps(root: &Path, apt: &mut Apt) -> Result<(), Error> {
+    let step = "mujoco deps";
+    let lib = mujoco_lib_dir(root).join(mujoco_lib_name());
+    let unresolved = || -> Result<Vec<String>, Error> {
+        let out = run_captured(step, Command::new("ldd").arg(&lib))?;
+        Ok(out
+            .lines()
+            .filter(|l| l.contains("not found"))
+            .filter_map(|l| l.split_whitespace().next().map(str::to_string))
+            .collect())
+    };
+    let missing = unresolved()?;
+    if missing.is_empty() {
+        report(
+            step,
+            "ok (already present): all load-time dependencies of libmujoco resolve",
+        );
+        return Ok(());
+    }
+    let mut pkgs = Vec::new();
+    for soname in &missing {
+        match SONAME_PACKAGES.iter().find(|(s, _)| s == soname) {
+            Some((_, pkg)) => pkgs.push(*pkg),
+            None => {
+                return Err(Error::new(
+                    step,
+                    format!(
+                        "{} needs {soname}, which is not installed and not known to this \
+                         script; install the Debian package providing it",
+                        lib.display()
+                    ),
+                ));
+            }
+        }
+    }
+    apt.install(step, &pkgs)?;
+    let still = unresolved()?;
+    if !still.is_empty() {
+        return Err(Error::new(
+            step,
+            format!("still unresolved after installing: {}", still.join(", ")),
+        ));
+    }
+    report(
+        step,
+        &format!("installed {} (for {})", pkgs.join(", "), missing.join(", ")),
+    );
+    Ok(())
+}
+
+/// The venv's CasADi version, or why it could not be read.
+fn venv_casadi_version(python: &Path) -> Result<String, Error> {
+    let out = run_captured(
+        "venv",
+        Command::new(python).args(["-c", "import casadi, numpy; print(casadi.__version__)"]),
+    )?;
+    Ok(out.trim().to_string())
+}
+
+fn step_venv(root: &Path) -> Result<(), Error> {
+    let step = "venv";
+    let venv = root.join(".deps/venv");
+    let venv_python = venv.join("bin/python");
+    if venv_casadi_version(&venv_python).is_ok_and(|v| v == CASADI_VERSION) {
+        report(
+            step,
+            &format!("ok (already present): .deps/venv with casadi {CASADI_VERSION}, numpy"),
+        );
+        return Ok(());
+    }
+    // Create the venv, or recreate it when its interpreter no longer runs (e.g. the base
+    // Python moved); a working venv is only topped up.
+    let runs = Command::new(&venv_python)
+        .args(["-c", "pass"])
+        .stdin(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !runs {
+        report(step, "creating .deps/venv");
+        run_captured(
+            step,
+            Command::new(python())
+                .args(["-m", "venv", "--clear"])
+                .arg(&venv),
+        )?;
+    }
+    report(step, &format!("installing casadi=={CASADI_VERSION} numpy"));
+    run_captured(
+        step,
+        Command::new(&venv_python)
+            .args([
+                "-m",
+                "pip",
+                "install",
+                "--disable-pip-version-check",
+                "--no-input",
+            ])
+            .args(["--quiet", &format!("casadi=={CASADI_VERSION}"), "numpy"]),
+    )?;
+    let version = venv_casadi_version(&venv_python)?;
+    if version != CASADI_VERSION {
+        return Err(Error::new(
+            step,
+            format!("the venv has casadi {version}, expected {CASADI_VERSION}"),
+        ));
+    }
+    report(
+        step,
+        &format!("created .deps/venv with casadi {version}, numpy"),
+    );
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// test, demo, codegen
+
+fn codegen(root: &Path, check: bool) -> Result<(), Error> {
+    let action = if check { "check" } else { "generate" };
+    run_streamed(
+        "codegen",
+        cargo(root)
+            .args([
+                "run",
+                "--quiet",
+                "-p",
+                "cassie-codegen",
+                "--bin",
+                "cassie-codegen",
+                "--",
+            ])
+            .arg(action),
+    )
+}
+
+/// Provisions, then runs every check; a failing check does not stop the later ones (CI wants
+/// the whole picture), but the first failure's exit code is returned.
+fn test(root: &Path) -> Result<(), Error> {
+    setup(root)?;
+    let mut failures: Vec<Error> = Vec::new();
+    let mut record = |name: &str, result: Result<(), Error>| match result {
+        Ok(()) => println!("xtask test: {name}: ok"),
+        Err(e) => {
+            eprintln!("{e}");
+            failures.push(e);
+        }
+    };
+
+    record("codegen --check", codegen(root, true));
+    record(
+        "cargo fmt --check",
+        run_streamed("fmt", cargo(root).args(["fmt", "--all", "--", "--check"])),
+    );
+    let nextest = cargo(root)
+        .args(["nextest", "--version"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if nextest {
+        record(
+            "cargo nextest run",
+            run_streamed(
+                "tests",
+                cargo(root).args(["nextest", "run", "--workspace", "--no-fail-fast"]),
+            ),
+        );
+        // nextest does not run doctests; `cargo test` would, so keep parity.
+        record(
+            "cargo test --doc",
+            run_streamed(
+                "doctests",
+                cargo(root).args(["test", "--workspace", "--doc", "--no-fail-fast"]),
+            ),
+        );
+    } else {
+        println!("xtask test: cargo-nextest not found, using cargo test");
+        record(
+            "cargo test",
+            run_streamed(
+                "tests",
+                cargo(root).args(["test", "--workspace", "--no-fail-fast"]),
+            ),
+        );
+    }
+
+    if failures.is_empty() {
+        println!("xtask test: all checks passed");
+        return Ok(());
+    }
+    let steps: Vec<&str> = failures.iter().map(|e| e.step.as_str()).collect();
+    let mut error = Error::new("test", format!("failing checks: {}", steps.join(", ")));
+    error.code = failures[0].code;
+    Err(error)
+}
+
+fn demo(root: &Path) -> Result<(), Error> {
+    setup(root)?;
+    let out = root.join("out/demo");
+    run_streamed(
+        "demo",
+        cargo(root)
+            .args([
+                "run",
+                "--release",
+                "-p",
+                "runtime",
+                "--bin",
+                "cassie-avoid",
+                "--",
+            ])
+            .args([
+                "run",
+                "specs/scenarios/mode_switch.toml",
+                "--out",
+                "out/demo",
+            ]),
+    )?;
+    let mut pngs = Vec::new();
+    collect_pngs(&out, &mut pngs);
+    pngs.sort();
+    if pngs.is_empty() {
+        return Err(Error::new(
+            "demo",
+            format!(
+                "the run finished but wrote no PNG files under {}",
+                out.display()
+            ),
+        ));
+    }
+    println!("demo: plots:");
+    for png in pngs {
+        println!("  {}", png.display());
+    }
+    Ok(())
+}
+
+fn collect_pngs(dir: &Path, found: &mut Vec<PathBuf>) {
+    let Ok(entries) = fs::read_dir(dir) else {
+        return;
+    };
+    for path in entries.filter_map(|e| e.ok().map(|e| e.path())) {
+        if path.is_dir() {
+            collect_pngs(&path, found);
+        } else if path
+            .extension()
+            .is_some_and(|x| x.eq_ignore_ascii_case("png"))
+        {
+            found.push(path);
+        }
+    }
+}
