@@ -190,6 +190,7 @@ fn instance_tokens(spec: &MpcSpec, sha256: &str, inst: &MpcInstance) -> TokenStr
         f64_lit(spec.step_period_s),
     );
     let nr = lit(spec.nodes_per_step);
+    let exact = spec.exact_discretization;
     let tunable = tunable_tokens(spec);
     let spec_file = &spec.file;
     // `i` is unused when every value is constant; keep the signature uniform.
@@ -254,6 +255,7 @@ fn instance_tokens(spec: &MpcSpec, sha256: &str, inst: &MpcInstance) -> TokenStr
             omega2: #w2,
             step_period_s: #tstep,
             nodes_per_step: #nr,
+            exact_discretization: #exact,
             defaults: cassie_support::Weights {
                 target_position: #tp,
                 target_velocity: #tv,

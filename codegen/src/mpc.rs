@@ -3,7 +3,9 @@
 //! Decision vector, stage-wise so the KKT system stays banded (plus step columns at the end):
 //! for node k = 0..=N: `px vx py vy`, then (k >= 1) the avoidance slacks of node k, then
 //! (k < N) `ux uy` and the CoP slacks of node k; then per future step `dx dy`, then cross-step
-//! slacks. Dynamics are forward Euler with step dt, as in the paper and the authors' code.
+//! slacks. Dynamics are forward Euler with step dt (the paper's and the authors' model) or the
+//! exact zero-order-hold solution (spec `model.discretization`); the first interval's duration
+//! is a runtime parameter (see `MpcInput::first_interval`).
 
 use crate::poly::{Param, Poly, WeightParam};
 use crate::qp::{BuiltQp, QpBuilder};
@@ -227,34 +229,49 @@ pub fn build_instance(spec: &MpcSpec, kind: InstanceKind) -> MpcInstance {
         );
     }
     let k_dyn = "model.dynamics";
+    let exact = spec.exact_discretization;
+    let interval = cassie_support::mpc::lipm_interval(exact, w2, dt);
     for k in 0..n {
+        // Transition coefficients: constants for interval k >= 1; runtime parameters for the
+        // first interval, whose duration varies (`MpcInput::first_interval`).
+        let coef = |j: usize| {
+            if k == 0 {
+                Poly::param(Param::FirstInterval(j as u8))
+            } else {
+                Poly::constant(interval[j])
+            }
+        };
         for (axis, (p, v, u)) in [(&l.px, &l.vx, &l.ux), (&l.py, &l.vy, &l.uy)]
             .into_iter()
             .enumerate()
         {
             let ax = ["x", "y"][axis];
-            // p+ = p + dt v
+            // p+ = a11 p + a12 v + b1 u (b1 = 0 under forward Euler: no entry).
+            let mut row = vec![
+                (p[k + 1], one()),
+                (p[k], coef(0).scaled(-1.0)),
+                (v[k], coef(1).scaled(-1.0)),
+            ];
+            if exact {
+                row.push((u[k], coef(2).scaled(-1.0)));
+            }
             b.row(
                 k_dyn,
                 format!("dynamics.p{ax}[{k}]"),
                 true,
-                vec![
-                    (p[k + 1], one()),
-                    (p[k], Poly::constant(-1.0)),
-                    (v[k], Poly::constant(-dt)),
-                ],
+                row,
                 Poly::zero(),
             );
-            // v+ = v + dt g/z0 (p - u)
+            // v+ = a21 p + a22 v + b2 u
             b.row(
                 k_dyn,
                 format!("dynamics.v{ax}[{k}]"),
                 true,
                 vec![
                     (v[k + 1], one()),
-                    (v[k], Poly::constant(-1.0)),
-                    (p[k], Poly::constant(-dt * w2)),
-                    (u[k], Poly::constant(dt * w2)),
+                    (p[k], coef(3).scaled(-1.0)),
+                    (v[k], coef(4).scaled(-1.0)),
+                    (u[k], coef(5).scaled(-1.0)),
                 ],
                 Poly::zero(),
             );

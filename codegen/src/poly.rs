@@ -24,6 +24,7 @@ pub enum WeightParam {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub enum Param {
     X0(u8),
+    FirstInterval(u8),
     Foot(u8),
     ComRef(u16, u8),
     StepRef(u16, u8),
@@ -42,6 +43,10 @@ impl Param {
             Param::X0(j) => {
                 let j = u(j.into());
                 quote!(i.x0[#j])
+            }
+            Param::FirstInterval(j) => {
+                let j = u(j.into());
+                quote!(i.first_interval[#j])
             }
             Param::Foot(a) => {
                 let a = u(a.into());

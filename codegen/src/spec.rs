@@ -3,99 +3,15 @@
 //! Every value a user can get wrong is `Spanned`, so each error names the file, line and column,
 //! what was found, and what is allowed. Unknown keys are rejected. Nothing here panics on input.
 
-use miette::{Diagnostic, NamedSource, SourceSpan};
 use serde::Deserialize;
 use serde_spanned::Spanned;
 use std::fmt;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-/// One spec problem, located in its source file.
-#[derive(Debug, thiserror::Error, Diagnostic)]
-#[error("{file}:{line}:{column}: {message}")]
-#[diagnostic(code(cassie::spec))]
-pub struct SpecError {
-    /// File as given (relative to the workspace root when found through it).
-    pub file: String,
-    pub line: usize,
-    pub column: usize,
-    pub message: String,
-    /// What was expected / the allowed range.
-    #[help]
-    pub expected: Option<String>,
-    #[source_code]
-    src: NamedSource<String>,
-    #[label("here")]
-    span: SourceSpan,
-}
-
-/// All problems found in one or more specs (validation reports every error, not just the first).
-#[derive(Debug, thiserror::Error, Diagnostic)]
-#[error("{} spec error(s):\n{}", .errors.len(), render_list(.errors))]
-pub struct SpecErrors {
-    #[related]
-    pub errors: Vec<SpecError>,
-}
-
-fn render_list(errors: &[SpecError]) -> String {
-    errors
-        .iter()
-        .map(|e| match &e.expected {
-            Some(x) => format!("  {e} (expected {x})"),
-            None => format!("  {e}"),
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
-}
-
-/// Source text of a spec with its display name; creates located errors.
-#[derive(Debug, Clone)]
-pub struct Source {
-    pub name: String,
-    pub text: String,
-}
-
-impl Source {
-    pub fn read(path: &Path, display_name: &str) -> Result<Self, SpecErrors> {
-        match std::fs::read_to_string(path) {
-            Ok(text) => Ok(Self {
-                name: display_name.to_string(),
-                text,
-            }),
-            Err(e) => Err(SpecErrors {
-                errors: vec![
-                    Source {
-                        name: display_name.to_string(),
-                        text: String::new(),
-                    }
-                    .error(0..0, format!("cannot read spec: {e}"), None),
-                ],
-            }),
-        }
-    }
-
-    pub fn error(
-        &self,
-        span: Range<usize>,
-        message: String,
-        expected: Option<String>,
-    ) -> SpecError {
-        let start = span.start.min(self.text.len());
-        let end = span.end.clamp(start, self.text.len());
-        let before = &self.text[..start];
-        let line = before.matches('\n').count() + 1;
-        let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-        SpecError {
-            file: self.name.clone(),
-            line,
-            column,
-            message,
-            expected,
-            src: NamedSource::new(self.name.clone(), self.text.clone()),
-            span: (start, end - start).into(),
-        }
-    }
-}
+pub use cassie_support::diag::{
+    LocatedError as SpecError, LocatedErrors as SpecErrors, SourceFile as Source,
+};
 
 // ---------------------------------------------------------------------------------------------
 // Raw (deserialised) form.
@@ -116,6 +32,8 @@ struct RawSpec {
 #[serde(deny_unknown_fields)]
 struct RawModel {
     kind: Spanned<String>,
+    #[serde(default)]
+    discretization: Option<Spanned<String>>,
     gravity_mps2: Spanned<f64>,
     com_height_m: Spanned<f64>,
 }
@@ -275,6 +193,8 @@ pub struct MpcSpec {
     pub name: String,
     pub gravity_mps2: f64,
     pub com_height_m: f64,
+    /// `model.discretization = "exact"` (zero-order hold) instead of `"euler"` (the paper's).
+    pub exact_discretization: bool,
     pub steps: usize,
     pub step_period_s: f64,
     pub dt_s: f64,
@@ -407,6 +327,22 @@ impl Validator<'_> {
             );
         }
         let gravity_mps2 = self.number("gravity_mps2", &model.gravity_mps2, 0.0, 100.0, true);
+        let exact_discretization = match model
+            .discretization
+            .as_ref()
+            .map(|d| (d.get_ref().as_str(), d.span()))
+        {
+            None | Some(("euler", _)) => false,
+            Some(("exact", _)) => true,
+            Some((other, span)) => {
+                self.err(
+                    span,
+                    format!("unknown discretization `{other}`"),
+                    "\"euler\" (paper) or \"exact\" (zero-order hold)",
+                );
+                false
+            }
+        };
         let com_height_m = self.number("com_height_m", &model.com_height_m, 0.1, 3.0, false);
 
         let h = raw.horizon.get_ref();
@@ -725,6 +661,7 @@ impl Validator<'_> {
             name,
             gravity_mps2,
             com_height_m,
+            exact_discretization,
             steps,
             step_period_s,
             dt_s,
@@ -775,7 +712,8 @@ pub fn check_spec_set(specs: &[(MpcSpec, Source)]) -> Result<(), SpecErrors> {
         && a.nodes_per_step == b.nodes_per_step
         && (a.dt_s - b.dt_s).abs() < 1e-12
         && (a.gravity_mps2 - b.gravity_mps2).abs() < 1e-12
-        && (a.com_height_m - b.com_height_m).abs() < 1e-12;
+        && (a.com_height_m - b.com_height_m).abs() < 1e-12
+        && a.exact_discretization == b.exact_discretization;
     if !same {
         errors.push(bsrc.error(
             b.horizon_span.clone(),

@@ -6,6 +6,7 @@
 //! the Clarabel backend.
 
 pub mod clarabel_backend;
+pub mod diag;
 pub mod mpc;
 pub mod qp;
 

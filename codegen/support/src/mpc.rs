@@ -24,6 +24,19 @@ pub enum VariantKind {
     },
 }
 
+/// LIPM transition over an interval `h` with the CoP held constant, per axis:
+/// `[a11, a12, b1, a21, a22, b2]` with `p+ = a11 p + a12 v + b1 u`, `v+ = a21 p + a22 v + b2 u`.
+/// Forward Euler (the paper's model) or the exact zero-order-hold solution.
+pub fn lipm_interval(exact: bool, omega2: f64, h: f64) -> [f64; 6] {
+    if exact {
+        let w = omega2.sqrt();
+        let (c, s) = ((w * h).cosh(), (w * h).sinh());
+        [c, s / w, 1.0 - c, w * s, c, -w * s]
+    } else {
+        [1.0, h, 0.0, omega2 * h, 1.0, -omega2 * h]
+    }
+}
+
 /// One half-space `normal . p_k + rho >= offset`, i.e. `d . (p_inter - p_k) - rho <= 0` with
 /// `offset = d . p_inter`. An inactive obstacle is `normal = 0, offset = 0` (always satisfied).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -113,6 +126,14 @@ impl Tunable {
 pub struct MpcInput<const NODES: usize, const K: usize, const S: usize> {
     /// Measured state `[px, vx, py, vy]`.
     pub x0: [f64; 4],
+    /// Duration of the first interval (node 0 -> 1), seconds, in `(0, dt]`. Later intervals are
+    /// `dt`. Shortening the first one keeps the node grid aligned with step boundaries when the
+    /// MPC is solved between nodes (200 Hz against dt = 0.1 s).
+    pub first_dt_s: f64,
+    /// Transition coefficients of the first interval `[a11, a12, b1, a21, a22, b2]`
+    /// (`p+ = a11 p + a12 v + b1 u`, `v+ = a21 p + a22 v + b2 u`), per axis. Always set through
+    /// `GeneratedMpc::set_first_dt`, which derives them from `first_dt_s`.
+    pub first_interval: [f64; 6],
     /// CoP reference of the current support: stance-feet centre (stand) or stance foot (step).
     pub foot: [f64; 2],
     /// Reference state per node.
@@ -132,6 +153,8 @@ impl<const NODES: usize, const K: usize, const S: usize> MpcInput<NODES, K, S> {
     pub fn zeroed() -> Self {
         Self {
             x0: [0.0; 4],
+            first_dt_s: 0.0,
+            first_interval: [0.0; 6],
             foot: [0.0; 2],
             com_ref: [[0.0; 4]; NODES],
             step_ref: [[0.0; 2]; S],
@@ -147,6 +170,9 @@ impl<const NODES: usize, const K: usize, const S: usize> MpcInput<NODES, K, S> {
         let bad = |v: &[f64]| v.iter().any(|x| !x.is_finite());
         if bad(&self.x0) {
             return Some("x0");
+        }
+        if !(self.first_dt_s.is_finite() && self.first_dt_s > 0.0) || bad(&self.first_interval) {
+            return Some("first_dt_s");
         }
         if bad(&self.foot) {
             return Some("foot");
@@ -253,6 +279,8 @@ pub struct GeneratedMpc<const NODES: usize, const K: usize, const S: usize> {
     pub omega2: f64,
     pub step_period_s: f64,
     pub nodes_per_step: usize,
+    /// Exact (zero-order-hold) discretisation instead of forward Euler.
+    pub exact_discretization: bool,
     /// Spec values of every weight / tunable constant (what a default input holds).
     pub defaults: Weights,
     pub default_u_off: [f64; 2],
@@ -283,9 +311,16 @@ impl<const NODES: usize, const K: usize, const S: usize> GeneratedMpc<NODES, K, 
         self.tunable.contains(&t)
     }
 
+    /// Sets the first interval's duration and its transition coefficients.
+    pub fn set_first_dt(&self, input: &mut MpcInput<NODES, K, S>, h: f64) {
+        input.first_dt_s = h;
+        input.first_interval = lipm_interval(self.exact_discretization, self.omega2, h);
+    }
+
     /// An input holding the spec's defaults and zero state/references.
     pub fn default_input(&self) -> MpcInput<NODES, K, S> {
         let mut input = MpcInput::zeroed();
+        self.set_first_dt(&mut input, self.dt_s);
         input.weights = self.defaults;
         input.u_off = self.default_u_off;
         input.cross_min_width = self.default_cross_min_width;

@@ -1,0 +1,118 @@
+//! `cassie-avoid run <scenario.toml> --out <dir>`: runs a scenario, writes a per-tick log
+//! (`log.csv`), `summary.json` and PNG plots.
+
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use runtime::scenario::Scenario;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "cassie-avoid",
+    version,
+    about = "Real-time dynamic bipedal avoidance for Cassie"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scenario and write its log, summary and plots.
+    Run {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+}
+
+/// Runs shorter than this (simulated seconds) get no progress bar.
+const PROGRESS_MIN_S: f64 = 3.0;
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let Cmd::Run {
+        scenario,
+        out,
+        no_plots,
+        quiet,
+    } = cli.command;
+    let report = |e: &dyn miette::Diagnostic| {
+        let mut s = String::new();
+        let h = miette::GraphicalReportHandler::new();
+        if h.render_report(&mut s, e).is_err() {
+            s = e.to_string();
+        }
+        eprintln!("{s}");
+    };
+    let sc = match Scenario::load(&scenario) {
+        Ok(sc) => sc,
+        Err(e) => {
+            report(&e);
+            return ExitCode::from(2);
+        }
+    };
+    let bar = (!quiet && sc.duration_s >= PROGRESS_MIN_S).then(|| {
+        let b = ProgressBar::new(1000);
+        b.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed}/{duration}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_message(format!("{} ({:.1} s simulated)", sc.name, sc.duration_s));
+        b
+    });
+    let result = runtime::simulate(&sc, |f| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (result, summary) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            report(&e);
+            return ExitCode::from(2);
+        }
+    };
+    match runtime::write_outputs(&out, &result, &summary, !no_plots) {
+        Ok(o) => {
+            println!(
+                "{}: outcome {:?} | min clearance {} | switches {} | steps {} | max rho_input {:.4} m | solves {} (median {:.0} us, p95 {:.0} us, failures {})",
+                summary.scenario,
+                summary.outcome,
+                summary
+                    .min_clearance_m
+                    .map_or("-".into(), |c| format!("{c:.3} m")),
+                summary.mode_switches.len(),
+                summary.steps_taken,
+                summary.max_rho_input,
+                summary.solve.count,
+                summary.solve.median_us,
+                summary.solve.p95_us,
+                summary.solve.failures,
+            );
+            println!("wrote {}", o.log_csv.display());
+            println!("wrote {}", o.summary_json.display());
+            for p in &o.plots {
+                println!("wrote {}", p.display());
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            report(&e);
+            ExitCode::FAILURE
+        }
+    }
+}

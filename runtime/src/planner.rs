@@ -1,0 +1,588 @@
+//! The avoidance planner: standing and stepping MPCs, obstacle half-spaces, and automatic
+//! stand/step switching (paper Sec. II-C).
+//!
+//! Backend-agnostic: it consumes the measured CoM state and time, and produces the CoP to apply,
+//! the stance, and the next foothold. The standing MPC is solved at every MPC tick in every mode;
+//! its CoP slack over the current step (`rho_input`) is the switching signal:
+//! stand -> step when it exceeds `theta_ub`, step -> stand when it stays below `theta_lb`
+//! (checked over consecutive solves; the return happens at a touchdown).
+
+use crate::log::{Mode, Side};
+use crate::obstacles;
+use crate::scenario::{Command, Linearization, Scenario, StartMode, Target};
+use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
+use cassie_support::clarabel_backend::Limits;
+use cassie_support::diag::LocatedErrors;
+use cassie_support::mpc::{StanceSide, VariantKind};
+use cassie_support::{ClarabelQp, MpcPlan, QpValues, SolveError, SolveInfo};
+
+/// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
+pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
+/// Half-extent of the real support region of Cassie's standing feet around their centre, m.
+/// Paper Sec. III-C.3: u_off + theta_ub = (0.09, 0.14) "matches the actual contact region".
+pub const SUPPORT_HALF_EXTENT_M: [f64; 2] = [0.09, 0.14];
+
+fn stance_side(s: Side) -> StanceSide {
+    match s {
+        Side::Left => StanceSide::Left,
+        Side::Right => StanceSide::Right,
+    }
+}
+
+/// One generated MPC bound to its own Clarabel instance and preallocated data.
+pub struct MpcSolver {
+    pub mpc: &'static Mpc,
+    qp: ClarabelQp,
+    values: QpValues,
+    pub input: Input,
+    pub plan: Plan,
+}
+
+impl MpcSolver {
+    fn new(mpc: &'static Mpc) -> Result<Self, SolveError> {
+        let input = mpc.default_input();
+        let values = mpc.values(&input);
+        let qp = ClarabelQp::new(&mpc.structure, &values, Limits::default())?;
+        Ok(Self {
+            mpc,
+            qp,
+            values,
+            input,
+            plan: MpcPlan::zeroed(),
+        })
+    }
+
+    /// Updates values from `self.input` in place, solves, extracts the plan.
+    fn solve(&mut self) -> Result<SolveInfo, SolveError> {
+        if let Some(what) = self.input.first_non_finite() {
+            return Err(SolveError::NonFinite {
+                qp: self.mpc.structure.name,
+                what,
+            });
+        }
+        (self.mpc.update)(&self.input, &mut self.values);
+        let info = self.qp.solve(&self.values)?;
+        if info.status.is_usable() {
+            self.mpc.extract(self.qp.x(), &self.input, &mut self.plan);
+        }
+        Ok(info)
+    }
+}
+
+/// Per-solve statistics kept for the summary.
+#[derive(Debug, Clone, Copy)]
+pub struct SolveRecord {
+    pub t_s: f64,
+    pub qp: &'static str,
+    pub time_us: f64,
+    pub iterations: u32,
+    pub ok: bool,
+}
+
+/// What the planner asks of the plant until the next MPC tick.
+#[derive(Debug, Clone, Copy)]
+pub struct PlannerOutput {
+    pub cop: [f64; 2],
+    pub mode: Mode,
+    pub stance: Option<Side>,
+    pub rho_input_m: f64,
+}
+
+/// Mode-switch bookkeeping.
+#[derive(Debug, Clone, Copy)]
+pub struct Switch {
+    pub t_s: f64,
+    pub from: Mode,
+    pub to: Mode,
+}
+
+pub struct Planner {
+    stand: MpcSolver,
+    steps: Vec<MpcSolver>,
+    command: Command,
+    obstacles: Vec<crate::scenario::Obstacle>,
+    linearization: Linearization,
+    theta_ub: f64,
+    theta_lb: f64,
+    switch_hold: usize,
+    return_hold: usize,
+    /// Position to hold (start CoM, for `Command::Hold`).
+    hold_point: [f64; 2],
+    pub mode: Mode,
+    /// Stance foot while stepping.
+    pub stance: Side,
+    pub feet: [[f64; 2]; 2],
+    /// Time since the current step began, seconds.
+    pub t_in_step: f64,
+    above_count: usize,
+    below_count: usize,
+    /// Set at a touchdown; the next MPC tick may return to standing.
+    just_touched_down: bool,
+    /// CoP applied until the next MPC tick.
+    cop: [f64; 2],
+    pub rho_input_m: f64,
+    /// Latest plan of the active MPC, and when it was made (for linearisation / fallback).
+    last_plan: Option<(f64, f64, Plan)>,
+    /// Next foothold of the swing foot from the latest stepping plan.
+    pub next_foothold: Option<[f64; 2]>,
+    pub solves: Vec<SolveRecord>,
+    pub switches: Vec<Switch>,
+    pub failures: usize,
+    scratch: Vec<usize>,
+}
+
+/// Index of a foot in `Planner::feet`.
+fn foot_index(s: Side) -> usize {
+    match s {
+        Side::Left => 0,
+        Side::Right => 1,
+    }
+}
+
+impl Planner {
+    /// Builds every solver once and applies the scenario's overrides (an override of a quantity
+    /// the compiled spec did not mark tunable is an error naming the spec to change).
+    pub fn new(sc: &Scenario, com0: [f64; 2], feet: [[f64; 2]; 2]) -> Result<Self, PlannerError> {
+        let mut stand = MpcSolver::new(mpc::STAND)?;
+        let mut steps = Vec::new();
+        for m in mpc::step::INSTANCES.iter() {
+            steps.push(MpcSolver::new(m)?);
+        }
+        let mut errors = Vec::new();
+        for o in &sc.mpc_overrides {
+            let targets: Vec<&mut MpcSolver> = match o.target {
+                Target::Both => std::iter::once(&mut stand)
+                    .chain(steps.iter_mut())
+                    .collect(),
+                Target::Stand => vec![&mut stand],
+                Target::Step => steps.iter_mut().collect(),
+            };
+            for s in targets {
+                if !s.mpc.is_tunable(o.tunable) {
+                    errors.push(sc.error_at(
+                        o.span.clone(),
+                        format!(
+                            "`{}` is not tunable in the compiled MPC `{}`",
+                            o.key, s.mpc.structure.name
+                        ),
+                        format!(
+                            "mark `{}` tunable = true in {} and rebuild",
+                            o.tunable.spec_key(),
+                            s.mpc.spec_path
+                        ),
+                    ));
+                    break;
+                }
+                apply_override(&mut s.input, o.tunable, o.value);
+            }
+        }
+        if !errors.is_empty() {
+            errors.dedup_by(|a, b| a.message == b.message);
+            return Err(PlannerError::Overrides(LocatedErrors { errors }));
+        }
+        let mode = match sc.start_mode {
+            StartMode::Stand => Mode::Stand,
+            StartMode::Step => Mode::Step,
+        };
+        Ok(Self {
+            stand,
+            steps,
+            command: sc.command.clone(),
+            obstacles: sc.obstacles.clone(),
+            linearization: sc.linearization,
+            theta_ub: sc.theta_ub,
+            theta_lb: sc.theta_lb,
+            switch_hold: sc.switch_hold_solves,
+            return_hold: sc.return_hold_solves,
+            hold_point: com0,
+            mode,
+            stance: Side::Left,
+            feet,
+            t_in_step: 0.0,
+            above_count: 0,
+            below_count: 0,
+            just_touched_down: false,
+            cop: [
+                (feet[0][0] + feet[1][0]) / 2.0,
+                (feet[0][1] + feet[1][1]) / 2.0,
+            ],
+            rho_input_m: 0.0,
+            last_plan: None,
+            next_foothold: None,
+            solves: Vec::new(),
+            switches: Vec::new(),
+            failures: 0,
+            scratch: Vec::with_capacity(8),
+        })
+    }
+
+    pub fn step_period_s(&self) -> f64 {
+        mpc::STAND.step_period_s
+    }
+
+    pub fn feet_centre(&self) -> [f64; 2] {
+        [
+            (self.feet[0][0] + self.feet[1][0]) / 2.0,
+            (self.feet[0][1] + self.feet[1][1]) / 2.0,
+        ]
+    }
+
+    fn step_solver_index(&self, stance: Side, phase_node: usize) -> Option<usize> {
+        let want = VariantKind::Step {
+            stance: stance_side(stance),
+            phase_node,
+        };
+        self.steps.iter().position(|s| s.mpc.kind == want)
+    }
+
+    /// Fills the parts of an input shared by both MPCs: state, references, obstacles.
+    /// Duration of the first MPC interval: up to the next node of the step grid, so every
+    /// later node (and every planned touchdown) falls on a step-grid time.
+    fn first_dt(&self) -> f64 {
+        let dt = mpc::STAND.dt_s;
+        let into_node = self.t_in_step % dt;
+        // Within a microsecond of a node: take a full interval rather than a vanishing one.
+        if dt - into_node < 1e-6 {
+            dt
+        } else {
+            dt - into_node
+        }
+    }
+
+    /// Time offset of node `k` from now.
+    fn node_offset(first_dt: f64, k: usize) -> f64 {
+        if k == 0 {
+            0.0
+        } else {
+            first_dt + (k - 1) as f64 * mpc::STAND.dt_s
+        }
+    }
+
+    fn fill_common(&mut self, which: Which, t_s: f64, x0: [f64; 4]) {
+        let dt = mpc::STAND.dt_s;
+        let first_dt = if self.mode == Mode::Step {
+            self.first_dt()
+        } else {
+            dt
+        };
+        let lin_plan = match self.linearization {
+            Linearization::PreviousPlan => self.last_plan.as_ref(),
+            Linearization::CurrentCom => None,
+        };
+        let com = [x0[0], x0[2]];
+        obstacles::nearest_present(&self.obstacles, t_s, com, MAX_OBSTACLES, &mut self.scratch);
+        let hold = self.hold_point;
+        let command = &self.command;
+        let obstacles_ref = &self.obstacles;
+        let scratch = &self.scratch;
+        let solver = match which {
+            Which::Stand => &mut self.stand,
+            Which::Step(i) => &mut self.steps[i],
+        };
+        solver.mpc.set_first_dt(&mut solver.input, first_dt);
+        let input = &mut solver.input;
+        input.x0 = x0;
+        let mut p_ref = com;
+        for k in 0..NODES {
+            let tk = t_s + Self::node_offset(first_dt, k);
+            let hk = if k == 1 { first_dt } else { dt };
+            let r = match command {
+                Command::Hold => [hold[0], 0.0, hold[1], 0.0],
+                Command::Target { target } => [target[0], 0.0, target[1], 0.0],
+                Command::Velocity { .. } => {
+                    let v = command.velocity_at(tk);
+                    if k > 0 {
+                        p_ref[0] += v[0] * hk;
+                        p_ref[1] += v[1] * hk;
+                    }
+                    [p_ref[0], v[0], p_ref[1], v[1]]
+                }
+            };
+            input.com_ref[k] = r;
+        }
+        for m in 0..MAX_OBSTACLES {
+            for k in 0..NODES {
+                input.obstacles[m][k] = Default::default();
+            }
+            let Some(&oi) = scratch.get(m) else { continue };
+            let o = &obstacles_ref[oi];
+            let centre_now = o.centre_at(t_s);
+            // Fallback direction on a degenerate linearisation: away from the obstacle's motion.
+            let sp = o.velocity[0].hypot(o.velocity[1]);
+            let fallback = if sp > 1e-9 {
+                [-o.velocity[1] / sp, o.velocity[0] / sp]
+            } else {
+                [1.0, 0.0]
+            };
+            for k in 1..NODES {
+                let tk = Self::node_offset(first_dt, k);
+                // Predicted from the current position and velocity only (what a sensor gives).
+                let centre = [
+                    centre_now[0] + o.velocity[0] * tk,
+                    centre_now[1] + o.velocity[1] * tk,
+                ];
+                let p_lin = match lin_plan {
+                    Some((t_plan, plan_first_dt, plan)) => {
+                        // Previous plan at the same absolute time (nearest node), clamped to
+                        // its horizon.
+                        let t_abs = t_s + tk - t_plan;
+                        let j = if t_abs <= *plan_first_dt {
+                            usize::from(t_abs > plan_first_dt / 2.0)
+                        } else {
+                            1 + ((t_abs - plan_first_dt) / dt).round() as usize
+                        };
+                        let j = j.min(NODES - 1);
+                        [plan.com[j][0], plan.com[j][2]]
+                    }
+                    None => com,
+                };
+                input.obstacles[m][k] =
+                    obstacles::halfspace(centre, o.danger_radius_m, p_lin, fallback);
+            }
+        }
+    }
+
+    fn record(&mut self, t_s: f64, which: Which, res: &Result<SolveInfo, SolveError>) -> bool {
+        let qp = match which {
+            Which::Stand => self.stand.mpc.structure.name,
+            Which::Step(i) => self.steps[i].mpc.structure.name,
+        };
+        let (ok, time_us, iterations) = match res {
+            Ok(info) => (info.status.is_usable(), info.time_s * 1e6, info.iterations),
+            Err(_) => (false, 0.0, 0),
+        };
+        if !ok {
+            self.failures += 1;
+        }
+        self.solves.push(SolveRecord {
+            t_s,
+            qp,
+            time_us,
+            iterations,
+            ok,
+        });
+        ok
+    }
+
+    /// Centre of the support the standing MPC evaluates: the standing feet, or while stepping
+    /// the stance foot and the swing foot at its planned foothold ("the current foot placement"
+    /// once the step completes).
+    fn monitor_centre(&self) -> [f64; 2] {
+        if self.mode == Mode::Step {
+            let stance = self.feet[foot_index(self.stance)];
+            let swing = self
+                .next_foothold
+                .unwrap_or(self.feet[foot_index(self.stance.other())]);
+            [(stance[0] + swing[0]) / 2.0, (stance[1] + swing[1]) / 2.0]
+        } else {
+            self.feet_centre()
+        }
+    }
+
+    fn solve_stand(&mut self, t_s: f64, x0: [f64; 4]) -> bool {
+        self.fill_common(Which::Stand, t_s, x0);
+        self.stand.input.foot = self.monitor_centre();
+        let res = self.stand.solve();
+        self.record(t_s, Which::Stand, &res)
+    }
+
+    fn solve_step(
+        &mut self,
+        t_s: f64,
+        x0: [f64; 4],
+        stance: Side,
+        phase_node: usize,
+    ) -> Option<(usize, f64)> {
+        let i = self.step_solver_index(stance, phase_node)?;
+        self.fill_common(Which::Step(i), t_s, x0);
+        let s = &mut self.steps[i];
+        s.input.foot = self.feet[foot_index(stance)];
+        let tstep = s.mpc.step_period_s;
+        let sw = |j: usize| {
+            if places_left_foot(stance, j) {
+                NOMINAL_STEP_WIDTH_M
+            } else {
+                -NOMINAL_STEP_WIDTH_M
+            }
+        };
+        for j in 0..MAX_STEPS {
+            let v = self.command.velocity_at(t_s + tstep * (j as f64 + 1.0));
+            s.input.step_ref[j] = [v[0] * tstep, v[1] * tstep + sw(j + 1)];
+        }
+        let res = s.solve();
+        let obj = res.as_ref().map(|r| r.objective).unwrap_or(f64::INFINITY);
+        self.record(t_s, Which::Step(i), &res).then_some((i, obj))
+    }
+
+    /// One MPC tick: solve the monitor (and the stepping MPC when stepping), switch modes, and
+    /// choose the CoP to apply. Never panics: a failed solve keeps the previous plan.
+    pub fn mpc_tick(&mut self, t_s: f64, x0: [f64; 4]) -> PlannerOutput {
+        let nr = mpc::STAND.nodes_per_step;
+        let dt = mpc::STAND.dt_s;
+        let stand_ok = self.solve_stand(t_s, x0);
+        if stand_ok {
+            self.rho_input_m = self.stand.plan.rho_input_current;
+        }
+        match self.mode {
+            Mode::Stand => {
+                if stand_ok && self.rho_input_m > self.theta_ub {
+                    self.above_count += 1;
+                } else {
+                    self.above_count = 0;
+                }
+                if self.above_count >= self.switch_hold {
+                    // Start stepping on the side whose stepping plan is cheaper.
+                    let best = [Side::Left, Side::Right]
+                        .into_iter()
+                        .filter_map(|s| self.solve_step(t_s, x0, s, 0).map(|(i, o)| (s, i, o)))
+                        .min_by(|a, b| a.2.total_cmp(&b.2));
+                    if let Some((side, i, _)) = best {
+                        self.switches.push(Switch {
+                            t_s,
+                            from: Mode::Stand,
+                            to: Mode::Step,
+                        });
+                        self.mode = Mode::Step;
+                        self.stance = side;
+                        self.t_in_step = 0.0;
+                        self.above_count = 0;
+                        self.below_count = 0;
+                        self.adopt_step_plan(t_s, i);
+                        return self.output();
+                    }
+                }
+                if stand_ok {
+                    self.cop = [self.stand.plan.cop[0][0], self.stand.plan.cop[0][1]];
+                    self.last_plan =
+                        Some((t_s, self.stand.input.first_dt_s, self.stand.plan.clone()));
+                } else {
+                    self.fallback_cop(t_s);
+                }
+            }
+            Mode::Step => {
+                if stand_ok && self.rho_input_m < self.theta_lb {
+                    self.below_count += 1;
+                } else {
+                    self.below_count = 0;
+                }
+                // Standing resumes only at a touchdown (both feet down), judged by the monitor
+                // solved on exactly that support.
+                if self.just_touched_down && self.below_count >= self.return_hold {
+                    self.switches.push(Switch {
+                        t_s,
+                        from: Mode::Step,
+                        to: Mode::Stand,
+                    });
+                    self.mode = Mode::Stand;
+                    self.just_touched_down = false;
+                    self.below_count = 0;
+                    self.above_count = 0;
+                    self.cop = [self.stand.plan.cop[0][0], self.stand.plan.cop[0][1]];
+                    self.last_plan =
+                        Some((t_s, self.stand.input.first_dt_s, self.stand.plan.clone()));
+                    return self.output();
+                }
+                self.just_touched_down = false;
+                let phase = ((self.t_in_step / dt + 1e-6).floor() as usize).min(nr - 1);
+                match self.solve_step(t_s, x0, self.stance, phase) {
+                    Some((i, _)) => self.adopt_step_plan(t_s, i),
+                    None => self.fallback_cop(t_s),
+                }
+            }
+        }
+        self.output()
+    }
+
+    fn adopt_step_plan(&mut self, t_s: f64, i: usize) {
+        let s = &self.steps[i];
+        self.cop = [s.plan.cop[0][0], s.plan.cop[0][1]];
+        self.next_foothold = (s.plan.n_steps > 0).then(|| s.plan.footholds[0]);
+        self.last_plan = Some((t_s, s.input.first_dt_s, s.plan.clone()));
+    }
+
+    /// Keeps following the last good plan at the interval matching the elapsed time.
+    fn fallback_cop(&mut self, t_s: f64) {
+        if let Some((t_plan, first_dt, plan)) = &self.last_plan {
+            let el = t_s - t_plan;
+            let k = if el < *first_dt {
+                0
+            } else {
+                1 + ((el - first_dt) / mpc::STAND.dt_s) as usize
+            };
+            self.cop = plan.cop[k.min(NODES - 2)];
+        }
+    }
+
+    fn output(&self) -> PlannerOutput {
+        PlannerOutput {
+            cop: self.cop,
+            mode: self.mode,
+            stance: (self.mode == Mode::Step).then_some(self.stance),
+            rho_input_m: self.rho_input_m,
+        }
+    }
+
+    /// Advances the step clock by `dt_s`; at a touchdown places the swing foot at the planned
+    /// foothold and swaps stance (or returns to standing if that was pending). Returns the
+    /// touchdown, if one happened.
+    pub fn advance_clock(&mut self, dt_s: f64) -> Option<(Side, [f64; 2])> {
+        if self.mode != Mode::Step {
+            return None;
+        }
+        self.t_in_step += dt_s;
+        if self.t_in_step + 1e-9 < self.step_period_s() {
+            return None;
+        }
+        self.t_in_step = 0.0;
+        let swing = self.stance.other();
+        let landed = self.next_foothold.unwrap_or(self.feet[foot_index(swing)]);
+        self.feet[foot_index(swing)] = landed;
+        self.next_foothold = None;
+        self.stance = swing;
+        self.just_touched_down = true;
+        Some((swing, landed))
+    }
+
+    /// The standing MPC's current inputs (tests and diagnostics).
+    pub fn stand_input(&self) -> &Input {
+        &self.stand.input
+    }
+}
+
+/// Side of the foot placed by future step `j` (1-based) from a stance, as the generator
+/// orders steps (`codegen::mpc::placed_side`): odd steps place the other foot.
+fn places_left_foot(stance: Side, j: usize) -> bool {
+    let placed = if j % 2 == 1 { stance.other() } else { stance };
+    placed == Side::Left
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Which {
+    Stand,
+    Step(usize),
+}
+
+fn apply_override(input: &mut Input, t: cassie_support::Tunable, v: [f64; 2]) {
+    use cassie_support::Tunable as T;
+    let w = &mut input.weights;
+    match t {
+        T::TargetPosition => w.target_position = v[0],
+        T::TargetVelocity => w.target_velocity = v[0],
+        T::CopTracking => w.cop_tracking = v[0],
+        T::CopSlack => w.cop_slack = v[0],
+        T::AvoidanceSlack => w.avoidance_slack = v[0],
+        T::StepLength => w.step_length = v,
+        T::CrossStepSlack => w.cross_step_slack = v[0],
+        T::UOff => input.u_off = v,
+        T::CrossMinWidth => input.cross_min_width = v[0],
+    }
+}
+
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum PlannerError {
+    #[error("solver setup failed: {0}")]
+    Solver(#[from] SolveError),
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Overrides(LocatedErrors),
+}

@@ -1,0 +1,1425 @@
+//! Reports built from a finished [`RunLog`]: a per-tick CSV, solve-time statistics and three PNG
+//! plots in the style of the paper's figures (top-down path, Fig. 5B; `rho_input` monitor, Fig. 7D;
+//! velocity tracking, Fig. 4C).
+//!
+//! Everything here reads the log only; nothing reaches into controller internals. Non-finite
+//! samples (NaN obstacle centres, infinite clearance) are skipped, never plotted or ranked.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
+use plotters::style::{FontStyle, register_font};
+use serde::Serialize;
+
+use crate::log::*;
+
+/// Why a report could not be written.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    #[error("cannot write {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("plotting {} failed: {message}", path.display())]
+    Plot { path: PathBuf, message: String },
+    #[error(
+        "no usable plot font: {} not found (also tried {}); \
+         run `cargo xtask setup` (installs fonts-dejavu-core)",
+        path.display(),
+        fallbacks.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    )]
+    FontMissing {
+        path: PathBuf,
+        fallbacks: Vec<PathBuf>,
+    },
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+// ------------------------------------------------------------------------------------------------
+// CSV
+// ------------------------------------------------------------------------------------------------
+
+/// Writes one row per tick record, after a header row.
+///
+/// Columns: `t_s, mode, com_x, com_y, com_vx, com_vy, cop_x, cop_y, cmd_vx, cmd_vy, left_x,
+/// left_y, right_x, right_y, stance, rho_input_m, clearance_m, solve_time_us`, then
+/// `obs{i}_x, obs{i}_y` for each obstacle `i` (0-based, the index into `RunLog::obstacles`).
+/// `mode` is `stand`/`step`, `stance` is `double`/`left`/`right`, `solve_time_us` is empty on
+/// ticks without a solve. Floats use Rust's shortest round-trip formatting, so NaN (absent
+/// obstacle) is `NaN` and infinite clearance is `inf`.
+pub fn write_csv(log: &RunLog, path: &Path) -> Result<(), ReportError> {
+    let file = File::create(path).map_err(io_err(path))?;
+    let mut w = BufWriter::new(file);
+    write_csv_to(log, &mut w).map_err(io_err(path))?;
+    w.flush().map_err(io_err(path))
+}
+
+fn write_csv_to(log: &RunLog, w: &mut impl Write) -> std::io::Result<()> {
+    let n_obs = obstacle_count(log);
+    write!(
+        w,
+        "t_s,mode,com_x,com_y,com_vx,com_vy,cop_x,cop_y,cmd_vx,cmd_vy,left_x,left_y,right_x,\
+         right_y,stance,rho_input_m,clearance_m,solve_time_us"
+    )?;
+    for i in 0..n_obs {
+        write!(w, ",obs{i}_x,obs{i}_y")?;
+    }
+    writeln!(w)?;
+    for r in &log.records {
+        let stance = r.stance.map_or("double", Side::as_str);
+        write!(
+            w,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},",
+            r.t_s,
+            r.mode.as_str(),
+            r.com_in_world[0],
+            r.com_in_world[1],
+            r.com_vel_in_world[0],
+            r.com_vel_in_world[1],
+            r.cop_in_world[0],
+            r.cop_in_world[1],
+            r.cmd_vel[0],
+            r.cmd_vel[1],
+            r.left_foot_in_world[0],
+            r.left_foot_in_world[1],
+            r.right_foot_in_world[0],
+            r.right_foot_in_world[1],
+            stance,
+            r.rho_input_m,
+            r.clearance_m,
+        )?;
+        if let Some(us) = r.solve_time_us {
+            write!(w, "{us}")?;
+        }
+        for i in 0..n_obs {
+            // A record with fewer entries than the log has obstacles: absent, like NaN.
+            let [x, y] = r
+                .obstacles_in_world
+                .get(i)
+                .copied()
+                .unwrap_or([f64::NAN; 2]);
+            write!(w, ",{x},{y}")?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
+/// Number of obstacle columns / paths: the widest of the static list and any record.
+fn obstacle_count(log: &RunLog) -> usize {
+    log.records
+        .iter()
+        .map(|r| r.obstacles_in_world.len())
+        .max()
+        .unwrap_or(0)
+        .max(log.obstacles.len())
+}
+
+// ------------------------------------------------------------------------------------------------
+// Solve-time statistics
+// ------------------------------------------------------------------------------------------------
+
+/// Wall-time statistics of the MPC solves in a run, microseconds (all zero when there were none).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct SolveStats {
+    /// Ticks with a (finite) solve time.
+    pub count: usize,
+    /// Nearest-rank 50th percentile (the lower middle value for an even count).
+    pub median_us: f64,
+    /// Nearest-rank 95th percentile.
+    pub p95_us: f64,
+    pub max_us: f64,
+}
+
+/// Statistics over every tick's `solve_time_us`; non-finite times are ignored.
+pub fn solve_time_stats(log: &RunLog) -> SolveStats {
+    let mut times: Vec<f64> = log
+        .records
+        .iter()
+        .filter_map(|r| r.solve_time_us)
+        .filter(|t| t.is_finite())
+        .collect();
+    times.sort_by(f64::total_cmp);
+    SolveStats {
+        count: times.len(),
+        median_us: percentile_nearest_rank(&times, 50.0),
+        p95_us: percentile_nearest_rank(&times, 95.0),
+        max_us: times.last().copied().unwrap_or(0.0),
+    }
+}
+
+/// Nearest-rank percentile of an ascending slice: the smallest value such that at least `p`
+/// percent of the samples are <= it, i.e. `sorted[ceil(p / 100 * n) - 1]` (clamped to the slice).
+/// No interpolation, so the result is always one of the samples. Returns 0 for an empty slice.
+pub fn percentile_nearest_rank(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return 0.0;
+    }
+    let n = sorted.len();
+    let rank = (p.clamp(0.0, 100.0) / 100.0 * n as f64).ceil() as usize;
+    sorted[rank.clamp(1, n) - 1]
+}
+
+// ------------------------------------------------------------------------------------------------
+// Fonts
+// ------------------------------------------------------------------------------------------------
+
+/// Searched in order; the first is what `cargo xtask setup` installs (Debian `fonts-dejavu-core`).
+const FONT_CANDIDATES: &[&str] = &[
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+    "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+    "/usr/share/fonts/liberation-sans/LiberationSans-Regular.ttf",
+];
+
+/// Family name every text style in this module uses.
+const FONT: &str = "sans-serif";
+
+/// Registers the first usable candidate with plotters, once per process (the outcome, including
+/// failure, is cached; the font bytes are leaked because plotters needs `'static` data).
+fn ensure_font() -> Result<(), ReportError> {
+    static REGISTERED: OnceLock<Option<PathBuf>> = OnceLock::new();
+    let found = REGISTERED.get_or_init(|| {
+        FONT_CANDIDATES.iter().find_map(|candidate| {
+            let bytes = std::fs::read(candidate).ok()?;
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            register_font(FONT, FontStyle::Normal, bytes).ok()?;
+            Some(PathBuf::from(candidate))
+        })
+    });
+    match found {
+        Some(_) => Ok(()),
+        None => Err(ReportError::FontMissing {
+            path: PathBuf::from(FONT_CANDIDATES[0]),
+            fallbacks: FONT_CANDIDATES[1..].iter().map(PathBuf::from).collect(),
+        }),
+    }
+}
+
+// ------------------------------------------------------------------------------------------------
+// Plots
+// ------------------------------------------------------------------------------------------------
+
+const WIDTH: u32 = 1000;
+const HEIGHT: u32 = 750;
+// plotters' ab_glyph renderer drops sub-pixel glyph offsets, which makes small text look unevenly
+// spaced; 18 px and up reads cleanly.
+const TITLE_PX: u32 = 30;
+const DESC_PX: u32 = 22;
+const TICK_PX: u32 = 18;
+const LEGEND_PX: u32 = 18;
+const MARGIN_PX: u32 = 16;
+const X_LABEL_AREA_PX: u32 = 60;
+const Y_LABEL_AREA_PX: u32 = 90;
+
+const COM_COLOR: RGBColor = RGBColor(20, 20, 20);
+const LEFT_COLOR: RGBColor = RGBColor(31, 119, 180);
+const RIGHT_COLOR: RGBColor = RGBColor(255, 127, 14);
+const START_COLOR: RGBColor = RGBColor(44, 160, 44);
+const ACTUAL_COLOR: RGBColor = RGBColor(31, 119, 180);
+const CMD_COLOR: RGBColor = RGBColor(214, 39, 40);
+const UB_COLOR: RGBColor = RGBColor(214, 39, 40);
+const LB_COLOR: RGBColor = RGBColor(44, 160, 44);
+const STEP_SHADE: RGBColor = RGBColor(255, 170, 60);
+const GRID_COLOR: RGBColor = RGBColor(238, 238, 238);
+const LEGEND_BORDER: RGBColor = RGBColor(160, 160, 160);
+const OBSTACLE_COLORS: [RGBColor; 4] = [
+    RGBColor(200, 30, 30),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+];
+
+type PlotResult = Result<(), Box<dyn std::error::Error>>;
+type PlotFn = fn(&RunLog, &Path) -> PlotResult;
+type Area<'b> = DrawingArea<BitMapBackend<'b>, Shift>;
+type Chart<'a, 'b> =
+    ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Writes `top_down.png`, `rho_input.png` and `velocity.png` into `dir` (created if missing) and
+/// returns their paths in that order. Works for any log, including an empty one.
+pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
+    ensure_font()?;
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let plots: [(&str, PlotFn); 3] = [
+        ("top_down.png", plot_top_down),
+        ("rho_input.png", plot_rho_input),
+        ("velocity.png", plot_velocity),
+    ];
+    let mut written = Vec::with_capacity(plots.len());
+    for (name, plot) in plots {
+        let path = dir.join(name);
+        plot(log, &path).map_err(|e| ReportError::Plot {
+            path: path.clone(),
+            message: e.to_string(),
+        })?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn title_of(log: &RunLog, what: &str) -> String {
+    if log.scenario.is_empty() {
+        what.to_string()
+    } else {
+        format!("{what} — {}", log.scenario)
+    }
+}
+
+/// A blank white canvas with `title` on top; returns the area below the title.
+fn titled_canvas<'a>(path: &'a Path, title: &str) -> Result<Area<'a>, Box<dyn std::error::Error>> {
+    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
+    root.fill(&WHITE)?;
+    Ok(root.margin(10, 0, 0, 0).titled(title, (FONT, TITLE_PX))?)
+}
+
+/// One axis of a chart: its range and the most tick labels plotters may put on it.
+#[derive(Clone, Copy, Debug)]
+struct Axis {
+    lo: f64,
+    hi: f64,
+    labels: usize,
+}
+
+impl Axis {
+    fn new((lo, hi): (f64, f64), labels: usize) -> Self {
+        Self { lo, hi, labels }
+    }
+}
+
+/// Builds a chart over `x` and `y` in `area` with this module's margins, grid and tick labels.
+fn build_chart<'a, 'b>(
+    area: &'a Area<'b>,
+    x: Axis,
+    y: Axis,
+    x_desc: Option<&str>,
+    y_desc: &str,
+) -> Result<Chart<'a, 'b>, Box<dyn std::error::Error>> {
+    let mut chart = ChartBuilder::on(area)
+        .margin(MARGIN_PX)
+        .x_label_area_size(X_LABEL_AREA_PX)
+        .y_label_area_size(Y_LABEL_AREA_PX)
+        .build_cartesian_2d(x.lo..x.hi, y.lo..y.hi)?;
+    let x_fmt = tick_formatter(x);
+    let y_fmt = tick_formatter(y);
+    let mut mesh = chart.configure_mesh();
+    mesh.x_labels(x.labels)
+        .y_labels(y.labels)
+        .x_label_formatter(&x_fmt)
+        .y_label_formatter(&y_fmt)
+        .y_desc(y_desc)
+        .axis_desc_style((FONT, DESC_PX))
+        .label_style((FONT, TICK_PX))
+        .max_light_lines(4)
+        .light_line_style(GRID_COLOR);
+    if let Some(desc) = x_desc {
+        mesh.x_desc(desc);
+    }
+    mesh.draw()?;
+    Ok(chart)
+}
+
+/// Plotting-area size in pixels that [`build_chart`] leaves inside `area`.
+fn plot_area_px(area: &Area<'_>) -> (f64, f64) {
+    let (w, h) = area.dim_in_pixel();
+    let pw = w.saturating_sub(2 * MARGIN_PX + Y_LABEL_AREA_PX).max(1);
+    let ph = h.saturating_sub(2 * MARGIN_PX + X_LABEL_AREA_PX).max(1);
+    (f64::from(pw), f64::from(ph))
+}
+
+/// The tick spacing plotters picks for `axis`: the finest 1-2-5 step that yields at most
+/// `axis.labels` ticks (mirrors `compute_f64_key_points`).
+fn tick_step(axis: Axis) -> f64 {
+    let span = axis.hi - axis.lo;
+    if !(span.is_finite() && span > 0.0) {
+        return 1.0;
+    }
+    let top = span.log10().floor() as i32 + 1;
+    let mut best = 10f64.powi(top);
+    for e in (top - 4..=top).rev() {
+        for m in [5.0, 2.0, 1.0] {
+            let step = m * 10f64.powi(e);
+            let ticks = (axis.hi / step).floor() - (axis.lo / step).ceil() + 1.0;
+            if ticks > axis.labels as f64 {
+                return best;
+            }
+            best = step;
+        }
+    }
+    best
+}
+
+/// Tick-label formatter with as many decimals as the tick step needs (one more, per value, if a
+/// tick is finer than predicted), and no "-0".
+fn tick_formatter(axis: Axis) -> impl Fn(&f64) -> String {
+    let step = tick_step(axis);
+    let decimals = (-(step.log10() + 1e-9).floor()).clamp(0.0, 9.0) as usize;
+    move |v: &f64| {
+        let exact = |d: usize| {
+            let scale = 10f64.powi(d as i32);
+            ((v * scale).round() / scale - v).abs() <= 1e-6 * step
+        };
+        let d = (decimals..decimals + 3)
+            .find(|&d| exact(d))
+            .unwrap_or(decimals);
+        let s = format!("{v:.d$}");
+        match s.strip_prefix('-') {
+            Some(rest) if rest.chars().all(|c| c == '0' || c == '.') => rest.to_string(),
+            _ => s,
+        }
+    }
+}
+
+/// Short human form of a parameter value: up to 6 significant digits, trailing zeros dropped.
+fn compact(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    let decimals = (5 - v.abs().log10().floor() as i32).clamp(0, 12) as usize;
+    let s = format!("{v:.decimals$}");
+    if s.contains('.') {
+        s.trim_end_matches('0').trim_end_matches('.').to_string()
+    } else {
+        s
+    }
+}
+
+/// Range `[min, max]` of the finite values, padded by `frac` of its width; a degenerate (constant)
+/// or empty range is widened so that `min < max`.
+fn padded_range(values: impl IntoIterator<Item = f64>, frac: f64) -> (f64, f64) {
+    let (lo, hi) = values
+        .into_iter()
+        // Absurd magnitudes would overflow the span; treat them like non-finite samples.
+        .filter(|v| v.is_finite() && v.abs() <= 1e12)
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+    if lo > hi {
+        return (0.0, 1.0);
+    }
+    let span = hi - lo;
+    if span <= 1e-9 * lo.abs().max(hi.abs()).max(1.0) {
+        let half = (0.1 * lo.abs()).max(0.1);
+        return (lo - half, hi + half);
+    }
+    (lo - frac * span, hi + frac * span)
+}
+
+/// Splits a sampled path at non-finite points, so gaps are not bridged by a straight line.
+fn finite_segments(points: impl IntoIterator<Item = (f64, f64)>) -> Vec<Vec<(f64, f64)>> {
+    let mut segments: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    for (x, y) in points {
+        let last = segments.len() - 1;
+        if x.is_finite() && y.is_finite() {
+            segments[last].push((x, y));
+        } else if !segments[last].is_empty() {
+            segments.push(Vec::new());
+        }
+    }
+    segments.retain(|s| !s.is_empty());
+    segments
+}
+
+/// Closed polygon approximating a circle, in data coordinates.
+fn circle_points(centre: [f64; 2], radius: f64) -> Vec<(f64, f64)> {
+    const N: usize = 90;
+    (0..=N)
+        .map(|k| {
+            let a = k as f64 / N as f64 * std::f64::consts::TAU;
+            (centre[0] + radius * a.cos(), centre[1] + radius * a.sin())
+        })
+        .collect()
+}
+
+/// `[t_start, t_end]` of each maximal run of `Mode::Step` ticks; a run ends at the first
+/// non-stepping tick (or at the last tick).
+fn step_intervals(records: &[TickRecord]) -> Vec<(f64, f64)> {
+    let mut intervals = Vec::new();
+    let mut start = None;
+    for r in records {
+        match (r.mode, start) {
+            (Mode::Step, None) => start = Some(r.t_s),
+            (Mode::Stand, Some(t0)) => {
+                intervals.push((t0, r.t_s));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(t0), Some(last)) = (start, records.last()) {
+        intervals.push((t0, last.t_s));
+    }
+    intervals
+}
+
+/// Time axis range of the log.
+fn time_range(log: &RunLog) -> (f64, f64) {
+    padded_range(log.records.iter().map(|r| r.t_s), 0.0)
+}
+
+/// Legend entries added while drawing. Plots measure their planned label text first
+/// ([`Legend::size_px`]) so the axis ranges can leave room for the legend.
+#[derive(Default)]
+struct Legend {
+    labels: Vec<String>,
+}
+
+/// plotters' legend box geometry (`SeriesLabelStyle`): glyph column and inner margin, plus the
+/// 5 px it keeps from the plot edge and a few pixels of air.
+const LEGEND_GLYPH_PX: f64 = 30.0;
+const LEGEND_MARGIN_PX: f64 = 10.0;
+const LEGEND_OFFSET_PX: f64 = 5.0 + 6.0;
+
+impl Legend {
+    /// Records `label` and hands it back for `SeriesAnno::label`.
+    fn add(&mut self, label: impl Into<String>) -> String {
+        let label = label.into();
+        self.labels.push(label.clone());
+        label
+    }
+
+    /// Pixel size of the legend box plus its offset from the plot corner.
+    fn size_px(labels: &[String]) -> Result<(f64, f64), Box<dyn std::error::Error>> {
+        if labels.is_empty() {
+            return Ok((0.0, 0.0));
+        }
+        let font: TextStyle = (FONT, LEGEND_PX).into();
+        let mut text = MultiLineText::<_, &str>::new((0, 0), &font);
+        for l in labels {
+            text.push_line(l.as_str());
+        }
+        let (w, h) = text.estimate_dimension()?;
+        Ok((
+            f64::from(w) + LEGEND_GLYPH_PX + 2.0 * LEGEND_MARGIN_PX + LEGEND_OFFSET_PX,
+            f64::from(h) + 2.0 * LEGEND_MARGIN_PX + LEGEND_OFFSET_PX,
+        ))
+    }
+
+    /// Draws the legend at `position`.
+    fn draw_at<'a, 'b: 'a>(
+        &self,
+        chart: &mut Chart<'a, 'b>,
+        position: SeriesLabelPosition,
+    ) -> PlotResult {
+        if self.labels.is_empty() {
+            return Ok(());
+        }
+        chart
+            .configure_series_labels()
+            .position(position)
+            .legend_area_size(LEGEND_GLYPH_PX as u32)
+            .margin(LEGEND_MARGIN_PX as u32)
+            .label_font((FONT, LEGEND_PX))
+            .background_style(WHITE.mix(0.85))
+            .border_style(LEGEND_BORDER)
+            .draw()?;
+        Ok(())
+    }
+
+    /// Draws the legend in the corner of the plot with the fewest `ink` points under it.
+    fn draw<'a, 'b: 'a>(
+        &self,
+        chart: &mut Chart<'a, 'b>,
+        ink: &[(f64, f64)],
+        plot_px: (f64, f64),
+    ) -> PlotResult {
+        let (w, h) = Self::size_px(&self.labels)?;
+        let xr = chart.plotting_area().get_x_range();
+        let yr = chart.plotting_area().get_y_range();
+        let frac = ((w / plot_px.0).min(1.0), (h / plot_px.1).min(1.0));
+        let (position, _) = emptiest_corner(ink, (xr.start, xr.end), (yr.start, yr.end), frac);
+        self.draw_at(chart, position)
+    }
+}
+
+/// Corner whose legend-sized box (`frac` of the plot) covers the fewest of `points`, and how
+/// many it covers; ties go to upper right, then upper left, lower right, lower left.
+fn emptiest_corner(
+    points: &[(f64, f64)],
+    x: (f64, f64),
+    y: (f64, f64),
+    frac: (f64, f64),
+) -> (SeriesLabelPosition, usize) {
+    let covered = |left: bool, top: bool| {
+        points
+            .iter()
+            .filter(|(px, py)| {
+                let u = (px - x.0) / (x.1 - x.0);
+                let v = (py - y.0) / (y.1 - y.0);
+                let in_x = if left { u <= frac.0 } else { u >= 1.0 - frac.0 };
+                let in_y = if top { v >= 1.0 - frac.1 } else { v <= frac.1 };
+                in_x && in_y
+            })
+            .count()
+    };
+    [
+        (SeriesLabelPosition::UpperRight, covered(false, true)),
+        (SeriesLabelPosition::UpperLeft, covered(true, true)),
+        (SeriesLabelPosition::LowerRight, covered(false, false)),
+        (SeriesLabelPosition::LowerLeft, covered(true, false)),
+    ]
+    .into_iter()
+    .min_by_key(|(_, n)| *n)
+    .unwrap_or((SeriesLabelPosition::UpperRight, 0))
+}
+
+/// A short horizontal line, the legend glyph of a line series.
+fn legend_line(style: ShapeStyle) -> impl Fn((i32, i32)) -> PathElement<(i32, i32)> {
+    move |(px, py)| PathElement::new(vec![(px, py), (px + 22, py)], style)
+}
+
+/// Per-obstacle geometry for the top-down plot.
+struct ObstacleTrack {
+    /// `(record index, centre)` wherever the obstacle is present.
+    present: Vec<(usize, [f64; 2])>,
+    /// Centre path, split at absences.
+    segments: Vec<Vec<(f64, f64)>>,
+    /// Hard and danger radius, metres (NaN when the log has no `ObstacleInfo` for it).
+    radius_m: f64,
+    danger_radius_m: f64,
+    /// Closest approach: record index, obstacle centre then, CoM clearance to the hard radius
+    /// (to the centre when the radius is unknown).
+    closest: Option<(usize, [f64; 2], f64)>,
+    /// Legend text of the hard-radius disc, the closest-approach marker and the centre path, for
+    /// whichever of them is drawn.
+    labels: [Option<String>; 3],
+}
+
+/// Kinds of circle drawn for an obstacle.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Circ {
+    /// Danger radius at closest approach (light disc).
+    Danger,
+    /// Hard radius at closest approach (solid disc).
+    Hard,
+    /// Hard radius where the obstacle is first / last seen (thin ring).
+    Ring,
+}
+
+impl ObstacleTrack {
+    /// Circles to draw, bottom layer first.
+    fn circles(&self) -> Vec<([f64; 2], f64, Circ)> {
+        let mut out = Vec::new();
+        if let Some((_, c, _)) = self.closest {
+            if positive_finite(self.danger_radius_m) {
+                out.push((c, self.danger_radius_m, Circ::Danger));
+            }
+            if positive_finite(self.radius_m) {
+                out.push((c, self.radius_m, Circ::Hard));
+            }
+        }
+        if positive_finite(self.radius_m) {
+            for (_, c) in [self.present.first(), self.present.last()]
+                .into_iter()
+                .flatten()
+            {
+                out.push((*c, self.radius_m, Circ::Ring));
+            }
+        }
+        out
+    }
+}
+
+fn obstacle_tracks(log: &RunLog) -> Vec<ObstacleTrack> {
+    (0..obstacle_count(log))
+        .map(|i| {
+            let centre_at = |r: &TickRecord| r.obstacles_in_world.get(i).copied();
+            let present: Vec<(usize, [f64; 2])> = log
+                .records
+                .iter()
+                .enumerate()
+                .filter_map(|(k, r)| centre_at(r).map(|c| (k, c)))
+                .filter(|(_, c)| c[0].is_finite() && c[1].is_finite())
+                .collect();
+            let segments = finite_segments(log.records.iter().map(|r| {
+                let c = centre_at(r).unwrap_or([f64::NAN; 2]);
+                (c[0], c[1])
+            }));
+            let info = log.obstacles.get(i);
+            let radius_m = info.map_or(f64::NAN, |o| o.radius_m);
+            let danger_radius_m = info.map_or(f64::NAN, |o| o.danger_radius_m);
+            let offset = if radius_m.is_finite() { radius_m } else { 0.0 };
+            let closest = present
+                .iter()
+                .map(|&(k, c)| {
+                    let com = log.records[k].com_in_world;
+                    (k, c, (com[0] - c[0]).hypot(com[1] - c[1]) - offset)
+                })
+                .filter(|(_, _, d)| d.is_finite())
+                .min_by(|a, b| a.2.total_cmp(&b.2));
+            let disc = (closest.is_some() && positive_finite(radius_m)).then(|| {
+                if positive_finite(danger_radius_m) {
+                    format!(
+                        "obs {i}: r = {} m, danger r = {} m",
+                        compact(radius_m),
+                        compact(danger_radius_m)
+                    )
+                } else {
+                    format!("obs {i}: r = {} m", compact(radius_m))
+                }
+            });
+            let closest_label = closest.map(|(k, _, d)| {
+                format!(
+                    "obs {i}: min clearance {} m at t = {} s",
+                    compact_fixed(d, 3),
+                    compact_fixed(log.records[k].t_s, 2)
+                )
+            });
+            let path_label =
+                (!segments.is_empty()).then(|| format!("obs {i}: path (rings: first / last seen)"));
+            ObstacleTrack {
+                present,
+                segments,
+                radius_m,
+                danger_radius_m,
+                closest,
+                labels: [disc, closest_label, path_label],
+            }
+        })
+        .collect()
+}
+
+fn foothold_points(log: &RunLog, side: Side) -> Vec<(f64, f64)> {
+    log.footholds
+        .iter()
+        .filter(|f| f.side == side)
+        .map(|f| (f.pos_in_world[0], f.pos_in_world[1]))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect()
+}
+
+fn positive_finite(r: f64) -> bool {
+    r.is_finite() && r > 0.0
+}
+
+/// Top-down x-y view (paper Fig. 5B): CoM path, footholds, obstacle centre paths, and each
+/// obstacle's hard radius at first sight, closest approach and last sight, with its danger radius
+/// at closest approach.
+fn plot_top_down(log: &RunLog, path: &Path) -> PlotResult {
+    let area = titled_canvas(path, &title_of(log, "Top-down view"))?;
+    let tracks = obstacle_tracks(log);
+    let com: Vec<(f64, f64)> = log
+        .records
+        .iter()
+        .map(|r| (r.com_in_world[0], r.com_in_world[1]))
+        .collect();
+    let left = foothold_points(log, Side::Left);
+    let right = foothold_points(log, Side::Right);
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let com_start = com.iter().find(finite).copied();
+    let com_end = com.iter().rev().find(finite).copied();
+
+    // Legend text first: its size decides the axis ranges.
+    let mut labels: Vec<String> = Vec::new();
+    for t in &tracks {
+        labels.extend(t.labels.iter().flatten().cloned());
+    }
+    for (label, shown) in [
+        ("CoM path", com_start.is_some()),
+        ("left foothold", !left.is_empty()),
+        ("right foothold", !right.is_empty()),
+        ("CoM start", com_start.is_some()),
+        ("CoM end", com_end.is_some()),
+    ] {
+        if shown {
+            labels.push(label.to_string());
+        }
+    }
+
+    // Everything drawn, for the axis extent.
+    let mut ink: Vec<(f64, f64)> = com.clone();
+    ink.extend(&left);
+    ink.extend(&right);
+    for t in &tracks {
+        ink.extend(t.segments.iter().flatten());
+        ink.extend(
+            t.circles()
+                .into_iter()
+                .flat_map(|(c, r, _)| circle_points(c, r)),
+        );
+    }
+    let x_data = padded_range(ink.iter().map(|p| p.0), 0.05);
+    let y_data = padded_range(ink.iter().map(|p| p.1), 0.05);
+    let (w_data, h_data) = (x_data.1 - x_data.0, y_data.1 - y_data.0);
+
+    // Equal aspect (one metre spans as many pixels on x as on y), and room for the legend in the
+    // upper right: either a strip to the right of the data or one above it, whichever keeps the
+    // larger scale.
+    let plot_px = plot_area_px(&area);
+    let (pw, ph) = plot_px;
+    let (lw, lh) = Legend::size_px(&labels)?;
+    let m_plain = (w_data / pw).max(h_data / ph);
+    let m_right = if lw < 0.6 * pw {
+        (w_data / (pw - lw)).max(h_data / ph)
+    } else {
+        f64::INFINITY
+    };
+    let m_top = if lh < 0.6 * ph {
+        (w_data / pw).max(h_data / (ph - lh))
+    } else {
+        f64::INFINITY
+    };
+    // Data centred in the part of the plot left free, per axis: (lo, free pixels, total pixels).
+    let fit = |lo: f64, span: f64, free_px: f64, px: f64, m: f64| {
+        let lo = lo - 0.5 * (free_px * m - span);
+        (lo, lo + px * m)
+    };
+    let (x, y) = if labels.is_empty() || m_right.min(m_top).is_infinite() {
+        (
+            fit(x_data.0, w_data, pw, pw, m_plain),
+            fit(y_data.0, h_data, ph, ph, m_plain),
+        )
+    } else if m_right <= m_top {
+        (
+            fit(x_data.0, w_data, pw - lw, pw, m_right),
+            fit(y_data.0, h_data, ph, ph, m_right),
+        )
+    } else {
+        (
+            fit(x_data.0, w_data, pw, pw, m_top),
+            fit(y_data.0, h_data, ph - lh, ph, m_top),
+        )
+    };
+    let mut chart = build_chart(
+        &area,
+        Axis::new(x, 10),
+        Axis::new(y, 10),
+        Some("x [m]"),
+        "y [m]",
+    )?;
+    let mut legend = Legend::default();
+
+    for (i, t) in tracks.iter().enumerate() {
+        let color = OBSTACLE_COLORS[i % OBSTACLE_COLORS.len()];
+        let [disc_label, closest_label, path_label] = t.labels.clone();
+        for (c, r, kind) in t.circles() {
+            let rim = match kind {
+                Circ::Danger => {
+                    chart.draw_series([Polygon::new(
+                        circle_points(c, r),
+                        color.mix(0.07).filled(),
+                    )])?;
+                    color.mix(0.35).stroke_width(1)
+                }
+                Circ::Hard => {
+                    chart.draw_series([Polygon::new(
+                        circle_points(c, r),
+                        color.mix(0.3).filled(),
+                    )])?;
+                    color.stroke_width(2)
+                }
+                Circ::Ring => color.mix(0.6).stroke_width(1),
+            };
+            let anno = chart.draw_series([PathElement::new(circle_points(c, r), rim)])?;
+            if let (Circ::Hard, Some(label)) = (kind, &disc_label) {
+                anno.label(legend.add(label.clone()))
+                    .legend(move |(px, py)| {
+                        EmptyElement::at((px + 11, py))
+                            + Circle::new((0, 0), 10, color.mix(0.15).filled())
+                            + Circle::new((0, 0), 5, color.mix(0.6).filled())
+                    });
+            }
+        }
+        // The CoM at closest approach, joined to the obstacle centre.
+        if let (Some((k, c, _)), Some(label)) = (t.closest, closest_label) {
+            let p = log.records[k].com_in_world;
+            chart.draw_series([PathElement::new(
+                vec![(p[0], p[1]), (c[0], c[1])],
+                color.mix(0.7).stroke_width(1),
+            )])?;
+            chart
+                .draw_series([Cross::new((p[0], p[1]), 7, color.stroke_width(2))])?
+                .label(legend.add(label))
+                .legend(move |(px, py)| Cross::new((px + 11, py), 6, color.stroke_width(2)));
+        }
+        // Centre path, dashed.
+        let style = color.stroke_width(2);
+        for (s, seg) in t.segments.iter().enumerate() {
+            let anno =
+                chart.draw_series(DashedLineSeries::new(seg.iter().copied(), 8, 5, style))?;
+            if let (0, Some(label)) = (s, &path_label) {
+                anno.label(legend.add(label.clone()))
+                    .legend(legend_line(style));
+            }
+        }
+    }
+
+    let com_style = COM_COLOR.stroke_width(2);
+    for (s, seg) in finite_segments(com.iter().copied()).into_iter().enumerate() {
+        let anno = chart.draw_series(LineSeries::new(seg, com_style))?;
+        if s == 0 {
+            anno.label(legend.add("CoM path"))
+                .legend(legend_line(com_style));
+        }
+    }
+    if !left.is_empty() {
+        chart
+            .draw_series(left.iter().map(|&p| Circle::new(p, 5, LEFT_COLOR.filled())))?
+            .label(legend.add("left foothold"))
+            .legend(|(px, py)| Circle::new((px + 11, py), 5, LEFT_COLOR.filled()));
+    }
+    if !right.is_empty() {
+        chart
+            .draw_series(
+                right
+                    .iter()
+                    .map(|&p| TriangleMarker::new(p, 6, RIGHT_COLOR.filled())),
+            )?
+            .label(legend.add("right foothold"))
+            .legend(|(px, py)| TriangleMarker::new((px + 11, py), 6, RIGHT_COLOR.filled()));
+    }
+    if let Some(start) = com_start {
+        chart
+            .draw_series([Circle::new(start, 8, START_COLOR.filled())])?
+            .label(legend.add("CoM start"))
+            .legend(|(px, py)| Circle::new((px + 11, py), 7, START_COLOR.filled()));
+    }
+    if let Some(end) = com_end {
+        let style = COM_COLOR.filled();
+        chart
+            .draw_series([EmptyElement::at(end) + Rectangle::new([(-6, -6), (6, 6)], style)])?
+            .label(legend.add("CoM end"))
+            .legend(move |(px, py)| Rectangle::new([(px + 5, py - 6), (px + 17, py + 6)], style));
+    }
+
+    if m_right.min(m_top).is_finite() {
+        legend.draw_at(&mut chart, SeriesLabelPosition::UpperRight)?;
+    } else {
+        legend.draw(&mut chart, &ink, plot_px)?;
+    }
+    area.present()?;
+    Ok(())
+}
+
+/// `v` with `decimals` decimals ("inf"/"NaN" as is).
+fn compact_fixed(v: f64, decimals: usize) -> String {
+    if v.is_finite() {
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// Where a time-series legend goes: the emptiest corner if one is free of `ink`, else the upper
+/// right with the y range raised so the data stays below the legend. Returns the y range to use.
+fn legend_headroom(
+    labels: &[String],
+    ink: &[(f64, f64)],
+    x: (f64, f64),
+    y: (f64, f64),
+    plot_px: (f64, f64),
+) -> Result<((f64, f64), SeriesLabelPosition), Box<dyn std::error::Error>> {
+    let (w, h) = Legend::size_px(labels)?;
+    let frac = ((w / plot_px.0).min(1.0), (h / plot_px.1).min(1.0));
+    let (position, covered) = emptiest_corner(ink, x, y, frac);
+    if covered == 0 || labels.is_empty() || frac.1 > 0.5 {
+        return Ok((y, position));
+    }
+    let hi = y.0 + (y.1 - y.0) / (1.0 - frac.1);
+    Ok(((y.0, hi), SeriesLabelPosition::UpperRight))
+}
+
+/// `rho_input` against time, with the switching thresholds and the stepping intervals shaded
+/// (paper Fig. 7D).
+fn plot_rho_input(log: &RunLog, path: &Path) -> PlotResult {
+    let area = titled_canvas(path, &title_of(log, "Standing-MPC slack ρ_input"))?;
+    let plot_px = plot_area_px(&area);
+    let t = time_range(log);
+    let steps = step_intervals(&log.records);
+    let thresholds: Vec<(f64, &str, RGBColor)> = [
+        (log.theta_ub, "θ_ub", UB_COLOR),
+        (log.theta_lb, "θ_lb", LB_COLOR),
+    ]
+    .into_iter()
+    .filter(|(v, _, _)| v.is_finite())
+    .collect();
+    let rho = finite_segments(log.records.iter().map(|r| (r.t_s, r.rho_input_m)));
+
+    let mut labels = Vec::new();
+    if !steps.is_empty() {
+        labels.push("stepping".to_string());
+    }
+    for (value, name, _) in &thresholds {
+        labels.push(format!("{name} = {} m", compact(*value)));
+    }
+    if !rho.is_empty() {
+        labels.push("ρ_input".to_string());
+    }
+    let mut ink: Vec<(f64, f64)> = rho.iter().flatten().copied().collect();
+    for (value, _, _) in &thresholds {
+        ink.extend((0..=40).map(|k| (t.0 + (t.1 - t.0) * f64::from(k) / 40.0, *value)));
+    }
+    let y = padded_range(ink.iter().map(|p| p.1).chain([0.0]), 0.08);
+    let (y, position) = legend_headroom(&labels, &ink, t, y, plot_px)?;
+
+    let mut chart = build_chart(
+        &area,
+        Axis::new(t, 12),
+        Axis::new(y, 10),
+        Some("time [s]"),
+        "ρ_input [m]",
+    )?;
+    let mut legend = Legend::default();
+    if !steps.is_empty() {
+        let shade = STEP_SHADE.mix(0.25).filled();
+        chart
+            .draw_series(
+                steps
+                    .iter()
+                    .map(|&(t0, t1)| Rectangle::new([(t0, y.0), (t1, y.1)], shade)),
+            )?
+            .label(legend.add("stepping"))
+            .legend(move |(px, py)| Rectangle::new([(px, py - 8), (px + 22, py + 8)], shade));
+    }
+    for (value, name, color) in thresholds {
+        let style = color.stroke_width(2);
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(t.0, value), (t.1, value)],
+                10,
+                6,
+                style,
+            ))?
+            .label(legend.add(format!("{name} = {} m", compact(value))))
+            .legend(legend_line(style));
+    }
+    let style = ACTUAL_COLOR.stroke_width(2);
+    for (s, seg) in rho.into_iter().enumerate() {
+        let anno = chart.draw_series(LineSeries::new(seg, style))?;
+        if s == 0 {
+            anno.label(legend.add("ρ_input")).legend(legend_line(style));
+        }
+    }
+    legend.draw_at(&mut chart, position)?;
+    area.present()?;
+    Ok(())
+}
+
+/// CoM velocity against the command, one panel per axis (paper Fig. 4C).
+fn plot_velocity(log: &RunLog, path: &Path) -> PlotResult {
+    let area = titled_canvas(path, &title_of(log, "CoM velocity vs command"))?;
+    let panels = area.split_evenly((2, 1));
+    let t = time_range(log);
+    for (axis, panel) in panels.iter().enumerate() {
+        let plot_px = plot_area_px(panel);
+        let name = ["x", "y"][axis];
+        let cmd = finite_segments(log.records.iter().map(|r| (r.t_s, r.cmd_vel[axis])));
+        let actual = finite_segments(
+            log.records
+                .iter()
+                .map(|r| (r.t_s, r.com_vel_in_world[axis])),
+        );
+        let cmd_label = format!("commanded v_{name}");
+        let actual_label = format!("CoM v_{name}");
+        let labels: Vec<String> = [(&cmd, &cmd_label), (&actual, &actual_label)]
+            .into_iter()
+            .filter(|(segs, _)| !segs.is_empty())
+            .map(|(_, l)| l.clone())
+            .collect();
+        let ink: Vec<(f64, f64)> = cmd.iter().chain(&actual).flatten().copied().collect();
+        let v = padded_range(ink.iter().map(|p| p.1), 0.1);
+        let (v, position) = legend_headroom(&labels, &ink, t, v, plot_px)?;
+
+        // The time label only under the bottom panel; both share the time axis.
+        let x_desc = (axis == 1).then_some("time [s]");
+        let y_desc = format!("v_{name} [m/s]");
+        let mut chart = build_chart(panel, Axis::new(t, 12), Axis::new(v, 6), x_desc, &y_desc)?;
+        let mut legend = Legend::default();
+        let cmd_style = CMD_COLOR.stroke_width(2);
+        for (s, seg) in cmd.into_iter().enumerate() {
+            let anno = chart.draw_series(DashedLineSeries::new(seg, 10, 6, cmd_style))?;
+            if s == 0 {
+                anno.label(legend.add(cmd_label.clone()))
+                    .legend(legend_line(cmd_style));
+            }
+        }
+        let actual_style = ACTUAL_COLOR.stroke_width(2);
+        for (s, seg) in actual.into_iter().enumerate() {
+            let anno = chart.draw_series(LineSeries::new(seg, actual_style))?;
+            if s == 0 {
+                anno.label(legend.add(actual_label.clone()))
+                    .legend(legend_line(actual_style));
+            }
+        }
+        legend.draw_at(&mut chart, position)?;
+    }
+    area.present()?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Fresh, unique directory under the system temp dir (kept after the test for inspection).
+    fn test_dir(name: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("runtime-report-test-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("create test dir");
+        dir
+    }
+
+    /// 6 s at 1 kHz: CoM on a circle, one obstacle sweeping in -y (present 1..5 s), stepping from
+    /// 2 s to 4 s with footholds, a solve every 5 ticks.
+    fn synthetic_log() -> RunLog {
+        let dt = 1e-3;
+        let n = 6000;
+        let obstacle_at = |t: f64| {
+            if (1.0..5.0).contains(&t) {
+                [0.1, 1.0 - 0.5 * (t - 1.0)]
+            } else {
+                [f64::NAN; 2]
+            }
+        };
+        let radius = 0.15;
+        let records = (0..n)
+            .map(|k| {
+                let t = k as f64 * dt;
+                let w = 0.9 * std::f64::consts::TAU / 6.0;
+                let com = [-0.3 + 0.3 * (w * t).cos(), 0.3 * (w * t).sin()];
+                let vel = [-0.3 * w * (w * t).sin(), 0.3 * w * (w * t).cos()];
+                let obs = obstacle_at(t);
+                let clearance = if obs[0].is_finite() {
+                    (com[0] - obs[0]).hypot(com[1] - obs[1]) - radius
+                } else {
+                    f64::INFINITY
+                };
+                let stepping = (2.0..4.0).contains(&t);
+                TickRecord {
+                    t_s: t,
+                    mode: if stepping { Mode::Step } else { Mode::Stand },
+                    com_in_world: com,
+                    com_vel_in_world: vel,
+                    cop_in_world: com,
+                    cmd_vel: [if t < 3.0 { 0.0 } else { -0.2 }, 0.1],
+                    left_foot_in_world: [com[0], com[1] + 0.1],
+                    right_foot_in_world: [com[0], com[1] - 0.1],
+                    stance: if stepping {
+                        Some(if ((t * 2.5) as usize).is_multiple_of(2) {
+                            Side::Left
+                        } else {
+                            Side::Right
+                        })
+                    } else {
+                        None
+                    },
+                    rho_input_m: 0.08 * (-((t - 2.5) / 0.7).powi(2)).exp(),
+                    obstacles_in_world: vec![obs],
+                    clearance_m: clearance,
+                    solve_time_us: (k % 5 == 0).then_some(20.0 + (k % 17) as f64),
+                }
+            })
+            .collect::<Vec<_>>();
+        let footholds = (0..12)
+            .map(|j| {
+                let t = 2.0 + j as f64 * 0.2;
+                let side = if j % 2 == 0 { Side::Left } else { Side::Right };
+                let r = &records[(t / dt) as usize];
+                let pos = match side {
+                    Side::Left => r.left_foot_in_world,
+                    Side::Right => r.right_foot_in_world,
+                };
+                Foothold {
+                    t_s: t,
+                    side,
+                    pos_in_world: pos,
+                }
+            })
+            .collect();
+        RunLog {
+            scenario: "synthetic_circle".into(),
+            theta_ub: 0.04,
+            theta_lb: 0.001,
+            records,
+            footholds,
+            obstacles: vec![ObstacleInfo {
+                radius_m: radius,
+                danger_radius_m: 0.4,
+            }],
+        }
+    }
+
+    fn empty_log() -> RunLog {
+        RunLog {
+            scenario: String::new(),
+            theta_ub: 0.04,
+            theta_lb: 0.001,
+            records: vec![],
+            footholds: vec![],
+            obstacles: vec![],
+        }
+    }
+
+    fn assert_png(path: &Path) {
+        let bytes = std::fs::read(path).expect("png written");
+        assert!(
+            bytes.starts_with(b"\x89PNG\r\n\x1a\n"),
+            "{} is not a PNG",
+            path.display()
+        );
+        assert!(
+            bytes.len() > 10_000,
+            "{} is only {} bytes",
+            path.display(),
+            bytes.len()
+        );
+    }
+
+    #[test]
+    fn csv_has_header_and_one_row_per_record() {
+        let log = synthetic_log();
+        let path = test_dir("csv").join("run.csv");
+        write_csv(&log, &path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(
+            lines[0],
+            "t_s,mode,com_x,com_y,com_vx,com_vy,cop_x,cop_y,cmd_vx,cmd_vy,left_x,left_y,right_x,\
+             right_y,stance,rho_input_m,clearance_m,solve_time_us,obs0_x,obs0_y"
+        );
+        assert_eq!(lines.len(), 1 + log.records.len());
+        let columns = lines[0].split(',').count();
+        assert!(lines.iter().all(|l| l.split(',').count() == columns));
+        // First tick: standing, solved, obstacle absent, infinite clearance.
+        let first: Vec<&str> = lines[1].split(',').collect();
+        assert_eq!(first[1], "stand");
+        assert_eq!(first[14], "double");
+        assert_eq!(first[16], "inf");
+        assert_eq!(first[17], "20");
+        assert_eq!(&first[18..], ["NaN", "NaN"]);
+        // Second tick: no solve -> empty cell. Values round-trip exactly.
+        let second: Vec<&str> = lines[2].split(',').collect();
+        assert_eq!(second[17], "");
+        assert_eq!(
+            second[2].parse::<f64>().unwrap(),
+            log.records[1].com_in_world[0]
+        );
+        let stepping: Vec<&str> = lines[2501].split(',').collect();
+        assert_eq!(stepping[1], "step");
+        assert!(stepping[14] == "left" || stepping[14] == "right");
+    }
+
+    #[test]
+    fn csv_of_empty_log_is_header_only() {
+        let path = test_dir("csv-empty").join("run.csv");
+        write_csv(&empty_log(), &path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.lines().count(), 1);
+        assert!(text.trim_end().ends_with("solve_time_us"));
+    }
+
+    #[test]
+    fn csv_into_missing_dir_is_io_error() {
+        let path = test_dir("csv-missing").join("no/such/dir/run.csv");
+        let err = write_csv(&empty_log(), &path).unwrap_err();
+        assert!(matches!(err, ReportError::Io { .. }));
+        assert!(err.to_string().contains("run.csv"));
+    }
+
+    #[test]
+    fn plots_of_synthetic_log_are_pngs() {
+        let dir = test_dir("plots");
+        let paths = write_plots(&synthetic_log(), &dir).unwrap();
+        let names: Vec<_> = paths
+            .iter()
+            .map(|p| p.file_name().unwrap().to_str().unwrap())
+            .collect();
+        assert_eq!(names, ["top_down.png", "rho_input.png", "velocity.png"]);
+        for p in &paths {
+            assert_png(p);
+        }
+        eprintln!("plots written to {}", dir.display());
+    }
+
+    /// 10 s walking forward past two obstacles, one static and one crossing.
+    fn walking_log() -> RunLog {
+        let mut log = synthetic_log();
+        log.scenario = "walk_forward_two_obstacles".into();
+        log.records = (0..10_000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let mut r = log.records[k % 6000].clone();
+                r.t_s = t;
+                r.com_in_world = [t, 0.05 * (t * 9.0).sin() + 0.3 * (-(t - 5.0).powi(2)).exp()];
+                r.com_vel_in_world = [1.0 + 0.1 * (t * 9.0).cos(), 0.45 * (t * 9.0).cos()];
+                r.cmd_vel = [1.0, 0.0];
+                r.obstacles_in_world = vec![
+                    [5.0, -0.3],
+                    if t > 2.0 {
+                        [8.0, 1.5 - 0.4 * (t - 2.0)]
+                    } else {
+                        [f64::NAN; 2]
+                    },
+                ];
+                r
+            })
+            .collect();
+        log.footholds = (0..28)
+            .map(|j| {
+                let t = j as f64 * 0.35;
+                let side = if j % 2 == 0 { Side::Left } else { Side::Right };
+                let dy = if side == Side::Left { 0.12 } else { -0.12 };
+                Foothold {
+                    t_s: t,
+                    side,
+                    pos_in_world: [
+                        t + 0.1,
+                        log.records[(t * 1e3) as usize].com_in_world[1] + dy,
+                    ],
+                }
+            })
+            .collect();
+        log.obstacles = vec![
+            ObstacleInfo {
+                radius_m: 0.3,
+                danger_radius_m: 0.6,
+            },
+            ObstacleInfo {
+                radius_m: 0.2,
+                danger_radius_m: 0.5,
+            },
+        ];
+        log
+    }
+
+    #[test]
+    fn plots_of_walking_log_are_pngs() {
+        let dir = test_dir("plots-walking");
+        for p in write_plots(&walking_log(), &dir).unwrap() {
+            assert_png(&p);
+        }
+        eprintln!("plots written to {}", dir.display());
+    }
+
+    #[test]
+    fn plots_of_degenerate_logs_do_not_panic() {
+        // Empty log.
+        for p in write_plots(&empty_log(), &test_dir("plots-empty")).unwrap() {
+            assert!(std::fs::read(&p).unwrap().starts_with(b"\x89PNG"));
+        }
+        // A single constant tick, NaN-only obstacle with no info, inf clearance, NaN thresholds.
+        let mut log = synthetic_log();
+        log.records.truncate(1);
+        log.records[0].obstacles_in_world = vec![[f64::NAN; 2], [f64::NAN; 2]];
+        log.records[0].rho_input_m = f64::NAN;
+        log.footholds.clear();
+        log.theta_ub = f64::NAN;
+        log.theta_lb = f64::INFINITY;
+        log.records.push(log.records[0].clone());
+        log.records[1].t_s = f64::NAN;
+        log.records[1].com_in_world = [f64::NAN, 1e300];
+        log.records[1].mode = Mode::Step;
+        for p in write_plots(&log, &test_dir("plots-single")).unwrap() {
+            assert!(std::fs::read(&p).unwrap().starts_with(b"\x89PNG"));
+        }
+        // Constant series over time, stepping to the end.
+        let mut log = synthetic_log();
+        for r in &mut log.records {
+            r.com_in_world = [1.0, 1.0];
+            r.com_vel_in_world = [0.0, 0.0];
+            r.cmd_vel = [0.0, 0.0];
+            r.rho_input_m = 0.0;
+            r.mode = Mode::Step;
+        }
+        for p in write_plots(&log, &test_dir("plots-constant")).unwrap() {
+            assert_png(&p);
+        }
+    }
+
+    #[test]
+    fn equal_aspect_uses_the_real_plot_area() {
+        ensure_font().unwrap();
+        let mut buf = vec![0u8; (WIDTH * HEIGHT * 3) as usize];
+        let root = BitMapBackend::with_buffer(&mut buf, (WIDTH, HEIGHT)).into_drawing_area();
+        let area = root.titled("title", (FONT, TITLE_PX)).unwrap();
+        let axis = Axis::new((0.0, 1.0), 10);
+        let chart = build_chart(&area, axis, axis, Some("x"), "y").unwrap();
+        let (w, h) = chart.plotting_area().dim_in_pixel();
+        let (pw, ph) = plot_area_px(&area);
+        assert!((f64::from(w) - pw).abs() <= 1.0 && (f64::from(h) - ph).abs() <= 1.0);
+    }
+
+    #[test]
+    fn tick_labels_and_ranges() {
+        let fmt = tick_formatter(Axis::new((-0.006, 0.086), 10));
+        assert_eq!(fmt(&0.08), "0.08");
+        assert_eq!(fmt(&-0.0), "0.00");
+        let fmt = tick_formatter(Axis::new((0.0, 5.999), 12));
+        assert_eq!((fmt(&1.0), fmt(&1.5)), ("1.0".into(), "1.5".into()));
+        assert_eq!(padded_range([2.0, 2.0], 0.1), (1.8, 2.2));
+        assert_eq!(padded_range([f64::NAN, f64::INFINITY], 0.1), (0.0, 1.0));
+        assert_eq!(compact(0.1 + 0.2), "0.3");
+        assert_eq!(compact(0.001), "0.001");
+        let segs = finite_segments([(0.0, 0.0), (1.0, f64::NAN), (2.0, 2.0), (3.0, 3.0)]);
+        assert_eq!(segs, vec![vec![(0.0, 0.0)], vec![(2.0, 2.0), (3.0, 3.0)]]);
+    }
+
+    #[test]
+    fn font_error_names_the_fix() {
+        let err = ReportError::FontMissing {
+            path: PathBuf::from(FONT_CANDIDATES[0]),
+            fallbacks: vec![],
+        };
+        let text = err.to_string();
+        assert!(text.contains("DejaVuSans.ttf") && text.contains("cargo xtask setup"));
+        assert!(text.contains("fonts-dejavu-core"));
+    }
+
+    #[test]
+    fn nearest_rank_percentile() {
+        let v: Vec<f64> = (1..=20).map(f64::from).collect();
+        assert_eq!(percentile_nearest_rank(&v, 50.0), 10.0);
+        assert_eq!(percentile_nearest_rank(&v, 95.0), 19.0);
+        assert_eq!(percentile_nearest_rank(&v, 100.0), 20.0);
+        assert_eq!(percentile_nearest_rank(&v, 0.0), 1.0);
+        assert_eq!(percentile_nearest_rank(&[3.0, 1.0, 2.0][..1], 50.0), 3.0);
+        assert_eq!(percentile_nearest_rank(&[], 50.0), 0.0);
+        let odd = [1.0, 2.0, 3.0, 4.0, 5.0];
+        assert_eq!(percentile_nearest_rank(&odd, 50.0), 3.0);
+    }
+
+    #[test]
+    fn solve_stats_of_logs() {
+        let stats = solve_time_stats(&empty_log());
+        assert_eq!(
+            stats,
+            SolveStats {
+                count: 0,
+                median_us: 0.0,
+                p95_us: 0.0,
+                max_us: 0.0
+            }
+        );
+        let mut log = synthetic_log();
+        log.records.truncate(10);
+        for (k, r) in log.records.iter_mut().enumerate() {
+            r.solve_time_us = match k {
+                0 => Some(f64::NAN),
+                1..=4 => None,
+                _ => Some(k as f64 * 10.0), // 50, 60, 70, 80, 90
+            };
+        }
+        let stats = solve_time_stats(&log);
+        assert_eq!(stats.count, 5);
+        assert_eq!(stats.median_us, 70.0);
+        assert_eq!(stats.p95_us, 90.0);
+        assert_eq!(stats.max_us, 90.0);
+        let json = serde_json::to_value(stats).unwrap();
+        assert_eq!(json["count"], 5);
+    }
+}

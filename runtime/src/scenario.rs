@@ -1,0 +1,601 @@
+//! Scenario files: what to run (duration, backend, command, obstacles, overrides).
+//!
+//! Parsed with serde (unknown keys rejected) and validated with spans, so each mistake is
+//! reported as `file:line:column: message` with what is allowed.
+
+use cassie_support::Tunable;
+use cassie_support::diag::{LocatedError, LocatedErrors, SourceFile};
+use serde::Deserialize;
+use serde_spanned::Spanned;
+use std::collections::BTreeMap;
+use std::ops::Range;
+use std::path::Path;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScenario {
+    name: Spanned<String>,
+    duration_s: Spanned<f64>,
+    backend: Spanned<String>,
+    #[serde(default)]
+    start_mode: Option<Spanned<String>>,
+    command: Spanned<RawCommand>,
+    #[serde(default)]
+    obstacle: Vec<Spanned<RawObstacle>>,
+    #[serde(default)]
+    overrides: BTreeMap<String, Spanned<toml::Value>>,
+    #[serde(default)]
+    planner: Option<Spanned<RawPlanner>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCommand {
+    kind: Spanned<String>,
+    velocity: Option<Spanned<[f64; 2]>>,
+    target: Option<Spanned<[f64; 2]>>,
+    #[serde(default)]
+    schedule: Vec<Spanned<RawScheduleEntry>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawScheduleEntry {
+    t_s: Spanned<f64>,
+    velocity: Spanned<[f64; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawObstacle {
+    position: Spanned<[f64; 2]>,
+    #[serde(default)]
+    velocity: Option<Spanned<[f64; 2]>>,
+    radius: Spanned<f64>,
+    danger_radius: Spanned<f64>,
+    appear_s: Option<Spanned<f64>>,
+    vanish_s: Option<Spanned<f64>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPlanner {
+    linearization: Option<Spanned<String>>,
+    switch_hold_solves: Option<Spanned<i64>>,
+    return_hold_solves: Option<Spanned<i64>>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Backend {
+    Lipm,
+    Mujoco,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StartMode {
+    Stand,
+    Step,
+}
+
+/// What the user asks the robot to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Command {
+    /// Stay at the start position.
+    Hold,
+    /// Walk with a CoM velocity (world frame, m/s), optionally changing over time.
+    Velocity {
+        velocity: [f64; 2],
+        schedule: Vec<(f64, [f64; 2])>,
+    },
+    /// Go to a world position and stay there.
+    Target { target: [f64; 2] },
+}
+
+impl Command {
+    /// Commanded velocity at time `t_s` (zero for hold/target).
+    pub fn velocity_at(&self, t_s: f64) -> [f64; 2] {
+        match self {
+            Command::Velocity { velocity, schedule } => schedule
+                .iter()
+                .rev()
+                .find(|(t, _)| *t <= t_s)
+                .map_or(*velocity, |(_, v)| *v),
+            _ => [0.0, 0.0],
+        }
+    }
+}
+
+/// A disc obstacle moving at constant velocity while present.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Obstacle {
+    pub position: [f64; 2],
+    pub velocity: [f64; 2],
+    pub radius_m: f64,
+    pub danger_radius_m: f64,
+    pub appear_s: f64,
+    pub vanish_s: f64,
+}
+
+impl Obstacle {
+    pub fn present_at(&self, t_s: f64) -> bool {
+        t_s >= self.appear_s && t_s < self.vanish_s
+    }
+    /// Centre at time `t_s` (extrapolated; presence is checked separately).
+    pub fn centre_at(&self, t_s: f64) -> [f64; 2] {
+        [
+            self.position[0] + self.velocity[0] * t_s,
+            self.position[1] + self.velocity[1] * t_s,
+        ]
+    }
+}
+
+/// How avoidance half-spaces are linearised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Linearization {
+    /// About the previous MPC plan, shifted in time (paper Sec. II-B.2).
+    PreviousPlan,
+    /// About the current CoM for every node (authors' code).
+    CurrentCom,
+}
+
+/// Which MPC an override applies to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Target {
+    Both,
+    Stand,
+    Step,
+}
+
+/// One weight/constant override of a generated MPC.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcOverride {
+    pub target: Target,
+    pub tunable: Tunable,
+    pub value: [f64; 2],
+    /// Where it was written, for errors raised later (e.g. not tunable in the compiled spec).
+    pub key: String,
+    pub span: Range<usize>,
+}
+
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    pub file: String,
+    pub name: String,
+    pub duration_s: f64,
+    pub backend: Backend,
+    pub start_mode: StartMode,
+    pub command: Command,
+    pub obstacles: Vec<Obstacle>,
+    pub theta_ub: f64,
+    pub theta_lb: f64,
+    pub mpc_overrides: Vec<MpcOverride>,
+    pub linearization: Linearization,
+    /// Consecutive monitor solves above theta_ub before stepping starts.
+    pub switch_hold_solves: usize,
+    /// Consecutive monitor solves below theta_lb before standing resumes (at a step boundary).
+    pub return_hold_solves: usize,
+    /// Kept to locate errors found after parsing.
+    pub source: SourceFile,
+}
+
+/// Paper Sec. III-C.3: theta_ub = 0.04 m, theta_lb = 0.001 m.
+pub const DEFAULT_THETA_UB: f64 = 0.04;
+pub const DEFAULT_THETA_LB: f64 = 0.001;
+
+impl Scenario {
+    pub fn load(path: &Path) -> Result<Scenario, LocatedErrors> {
+        let name = path.display().to_string();
+        let src = SourceFile::read(path, &name)?;
+        Self::parse(src)
+    }
+
+    pub fn parse(src: SourceFile) -> Result<Scenario, LocatedErrors> {
+        let raw: RawScenario = toml::from_str(&src.text).map_err(|e| LocatedErrors {
+            errors: vec![src.error(
+                e.span().unwrap_or(0..0),
+                e.message().trim().to_string(),
+                None,
+            )],
+        })?;
+        let mut v = V {
+            src: &src,
+            errors: Vec::new(),
+        };
+        let sc = v.scenario(raw);
+        if v.errors.is_empty() {
+            Ok(sc)
+        } else {
+            Err(LocatedErrors { errors: v.errors })
+        }
+    }
+
+    /// An error located at an override, for checks that need the compiled MPCs.
+    pub fn error_at(&self, span: Range<usize>, message: String, expected: String) -> LocatedError {
+        self.source.error(span, message, Some(expected))
+    }
+}
+
+struct V<'a> {
+    src: &'a SourceFile,
+    errors: Vec<LocatedError>,
+}
+
+impl V<'_> {
+    fn err(&mut self, span: Range<usize>, msg: impl Into<String>, expected: impl Into<String>) {
+        self.errors
+            .push(self.src.error(span, msg.into(), Some(expected.into())));
+    }
+
+    fn num(&mut self, what: &str, v: &Spanned<f64>, lo: f64, hi: f64) -> f64 {
+        let x = *v.get_ref();
+        if !(x.is_finite() && x >= lo && x <= hi) {
+            self.err(
+                v.span(),
+                format!("{what} = {x} is out of range"),
+                format!("a number in [{lo}, {hi}]"),
+            );
+        }
+        x
+    }
+
+    fn pair(&mut self, what: &str, v: &Spanned<[f64; 2]>, lim: f64) -> [f64; 2] {
+        let p = *v.get_ref();
+        if p.iter().any(|x| !x.is_finite() || x.abs() > lim) {
+            self.err(
+                v.span(),
+                format!("{what} = [{}, {}] is out of range", p[0], p[1]),
+                format!("two finite numbers [x, y] with |value| <= {lim}"),
+            );
+        }
+        p
+    }
+
+    fn scenario(&mut self, raw: RawScenario) -> Scenario {
+        let name = raw.name.get_ref().clone();
+        if name.trim().is_empty() {
+            self.err(raw.name.span(), "empty scenario name", "a non-empty name");
+        }
+        let duration_s = self.num("duration_s", &raw.duration_s, 0.01, 3600.0);
+        let backend = match raw.backend.get_ref().as_str() {
+            "lipm" => Backend::Lipm,
+            "mujoco" => Backend::Mujoco,
+            other => {
+                self.err(
+                    raw.backend.span(),
+                    format!("unknown backend `{other}`"),
+                    "\"lipm\" or \"mujoco\"",
+                );
+                Backend::Lipm
+            }
+        };
+        let start_mode = match raw
+            .start_mode
+            .as_ref()
+            .map(|s| (s.get_ref().as_str(), s.span()))
+        {
+            None | Some(("stand", _)) => StartMode::Stand,
+            Some(("step", _)) => StartMode::Step,
+            Some((other, span)) => {
+                self.err(
+                    span,
+                    format!("unknown start_mode `{other}`"),
+                    "\"stand\" or \"step\"",
+                );
+                StartMode::Stand
+            }
+        };
+
+        let c = raw.command.get_ref();
+        let command = match c.kind.get_ref().as_str() {
+            "hold" => Command::Hold,
+            "velocity" => {
+                let velocity = match &c.velocity {
+                    Some(v) => self.pair("command.velocity", v, 3.0),
+                    None => {
+                        self.err(
+                            raw.command.span(),
+                            "kind = \"velocity\" needs `velocity`",
+                            "velocity = [vx, vy] in m/s",
+                        );
+                        [0.0, 0.0]
+                    }
+                };
+                let mut schedule = Vec::new();
+                let mut last_t = f64::NEG_INFINITY;
+                for e in &c.schedule {
+                    let t = self.num("schedule.t_s", &e.get_ref().t_s, 0.0, 3600.0);
+                    if t <= last_t {
+                        self.err(
+                            e.get_ref().t_s.span(),
+                            "schedule times must increase",
+                            "t_s strictly increasing",
+                        );
+                    }
+                    last_t = t;
+                    schedule.push((
+                        t,
+                        self.pair("schedule.velocity", &e.get_ref().velocity, 3.0),
+                    ));
+                }
+                Command::Velocity { velocity, schedule }
+            }
+            "target" => {
+                let target = match &c.target {
+                    Some(t) => self.pair("command.target", t, 100.0),
+                    None => {
+                        self.err(
+                            raw.command.span(),
+                            "kind = \"target\" needs `target`",
+                            "target = [x, y] in metres",
+                        );
+                        [0.0, 0.0]
+                    }
+                };
+                Command::Target { target }
+            }
+            other => {
+                self.err(
+                    c.kind.span(),
+                    format!("unknown command kind `{other}`"),
+                    "\"hold\", \"velocity\" or \"target\"",
+                );
+                Command::Hold
+            }
+        };
+        if !matches!(command, Command::Velocity { .. }) && !c.schedule.is_empty() {
+            self.err(
+                raw.command.span(),
+                "`schedule` needs kind = \"velocity\"",
+                "no schedule for hold/target",
+            );
+        }
+
+        let mut obstacles = Vec::new();
+        for o in &raw.obstacle {
+            let r = o.get_ref();
+            let position = self.pair("obstacle.position", &r.position, 100.0);
+            let velocity = r
+                .velocity
+                .as_ref()
+                .map_or([0.0, 0.0], |v| self.pair("obstacle.velocity", v, 10.0));
+            let radius_m = self.num("obstacle.radius", &r.radius, 0.0, 10.0);
+            let danger_radius_m = self.num("obstacle.danger_radius", &r.danger_radius, 0.0, 20.0);
+            if danger_radius_m < radius_m {
+                self.err(
+                    r.danger_radius.span(),
+                    "danger_radius is smaller than radius",
+                    "danger_radius >= radius",
+                );
+            }
+            let appear_s = r
+                .appear_s
+                .as_ref()
+                .map_or(0.0, |v| self.num("obstacle.appear_s", v, 0.0, 3600.0));
+            let vanish_s = r.vanish_s.as_ref().map_or(f64::INFINITY, |v| {
+                self.num("obstacle.vanish_s", v, 0.0, 3600.0)
+            });
+            if vanish_s <= appear_s {
+                let span = r.vanish_s.as_ref().map_or(o.span(), |v| v.span());
+                self.err(
+                    span,
+                    "vanish_s is not after appear_s",
+                    "vanish_s > appear_s",
+                );
+            }
+            obstacles.push(Obstacle {
+                position,
+                velocity,
+                radius_m,
+                danger_radius_m,
+                appear_s,
+                vanish_s,
+            });
+        }
+
+        let mut theta_ub = DEFAULT_THETA_UB;
+        let mut theta_lb = DEFAULT_THETA_LB;
+        let mut mpc_overrides = Vec::new();
+        for (key, value) in &raw.overrides {
+            match key.as_str() {
+                "theta_ub" | "theta_lb" => {
+                    let x = match value.get_ref() {
+                        toml::Value::Float(f) => *f,
+                        toml::Value::Integer(i) => *i as f64,
+                        _ => {
+                            self.err(
+                                value.span(),
+                                format!("{key} must be a number"),
+                                "a number in [0, 1] (metres)",
+                            );
+                            continue;
+                        }
+                    };
+                    if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                        self.err(
+                            value.span(),
+                            format!("{key} = {x} is out of range"),
+                            "a number in [0, 1] (metres)",
+                        );
+                    }
+                    if key == "theta_ub" {
+                        theta_ub = x
+                    } else {
+                        theta_lb = x
+                    }
+                }
+                "stand" | "step" => {
+                    let target = if key == "stand" {
+                        Target::Stand
+                    } else {
+                        Target::Step
+                    };
+                    match value.get_ref() {
+                        toml::Value::Table(t) => {
+                            for (k, v) in t {
+                                self.mpc_override(
+                                    &mut mpc_overrides,
+                                    target,
+                                    &format!("{key}.{k}"),
+                                    k,
+                                    v,
+                                    value.span(),
+                                );
+                            }
+                        }
+                        _ => self.err(
+                            value.span(),
+                            format!("overrides.{key} must be a table"),
+                            format!("[overrides.{key}] with weight overrides"),
+                        ),
+                    }
+                }
+                k => self.mpc_override(
+                    &mut mpc_overrides,
+                    Target::Both,
+                    k,
+                    k,
+                    value.get_ref(),
+                    value.span(),
+                ),
+            }
+        }
+        if theta_lb > theta_ub {
+            let span = raw.overrides.get("theta_lb").map_or(0..0, |v| v.span());
+            self.err(
+                span,
+                format!("theta_lb = {theta_lb} exceeds theta_ub = {theta_ub}"),
+                "theta_lb <= theta_ub (hysteresis)",
+            );
+        }
+
+        let mut linearization = Linearization::PreviousPlan;
+        let mut switch_hold_solves = 1;
+        let mut return_hold_solves = 1;
+        if let Some(p) = &raw.planner {
+            let p = p.get_ref();
+            if let Some(l) = &p.linearization {
+                linearization = match l.get_ref().as_str() {
+                    "previous_plan" => Linearization::PreviousPlan,
+                    "current_com" => Linearization::CurrentCom,
+                    other => {
+                        self.err(
+                            l.span(),
+                            format!("unknown linearization `{other}`"),
+                            "\"previous_plan\" or \"current_com\"",
+                        );
+                        Linearization::PreviousPlan
+                    }
+                };
+            }
+            for (field, slot) in [
+                (&p.switch_hold_solves, &mut switch_hold_solves),
+                (&p.return_hold_solves, &mut return_hold_solves),
+            ] {
+                if let Some(n) = field {
+                    let x = *n.get_ref();
+                    if (1..=1000).contains(&x) {
+                        *slot = x as usize;
+                    } else {
+                        self.err(
+                            n.span(),
+                            format!("{x} solves is out of range"),
+                            "an integer in [1, 1000]",
+                        );
+                    }
+                }
+            }
+        }
+
+        Scenario {
+            file: self.src.name.clone(),
+            name,
+            duration_s,
+            backend,
+            start_mode,
+            command,
+            obstacles,
+            theta_ub,
+            theta_lb,
+            mpc_overrides,
+            linearization,
+            switch_hold_solves,
+            return_hold_solves,
+            source: self.src.clone(),
+        }
+    }
+
+    fn mpc_override(
+        &mut self,
+        out: &mut Vec<MpcOverride>,
+        target: Target,
+        full_key: &str,
+        key: &str,
+        value: &toml::Value,
+        span: Range<usize>,
+    ) {
+        let Some(tunable) = Tunable::from_override_key(key) else {
+            let mut known: Vec<&str> = Tunable::ALL.iter().map(|t| t.override_key()).collect();
+            known.extend([
+                "theta_ub",
+                "theta_lb",
+                "[overrides.stand]",
+                "[overrides.step]",
+            ]);
+            self.err(
+                span,
+                format!("unknown override `{full_key}`"),
+                format!("one of {}", known.join(", ")),
+            );
+            return;
+        };
+        let as_f = |v: &toml::Value| match v {
+            toml::Value::Float(f) => Some(*f),
+            toml::Value::Integer(i) => Some(*i as f64),
+            _ => None,
+        };
+        let pair_valued = matches!(tunable, Tunable::UOff | Tunable::StepLength);
+        let value = match (value, pair_valued) {
+            (toml::Value::Array(a), true) if a.len() == 2 => match (as_f(&a[0]), as_f(&a[1])) {
+                (Some(x), Some(y)) => [x, y],
+                _ => {
+                    self.err(span, format!("{full_key} must hold two numbers"), "[x, y]");
+                    return;
+                }
+            },
+            (v, false) => match as_f(v) {
+                Some(x) => [x, x],
+                None => {
+                    self.err(
+                        span,
+                        format!("{full_key} must be a number"),
+                        "a non-negative number",
+                    );
+                    return;
+                }
+            },
+            _ => {
+                self.err(span, format!("{full_key} must be a pair"), "[x, y]");
+                return;
+            }
+        };
+        let hi = match tunable {
+            Tunable::UOff | Tunable::CrossMinWidth => 1.0,
+            _ => 1e9,
+        };
+        if value.iter().any(|x| !x.is_finite() || *x < 0.0 || *x > hi) {
+            self.err(
+                span,
+                format!("{full_key} = {value:?} is out of range"),
+                format!("values in [0, {hi}]"),
+            );
+            return;
+        }
+        out.push(MpcOverride {
+            target,
+            tunable,
+            value,
+            key: full_key.to_string(),
+            span,
+        });
+    }
+}

@@ -1,0 +1,231 @@
+//! Run outcome classification and `summary.json`.
+//!
+//! Outcomes follow the paper's Table I: F1 collision, F2 balance lost (in the reduced model: the
+//! commanded CoP left the physical support region while standing), S1 avoided in stance,
+//! S2 avoided by stepping; `OK_no_obstacle` for runs without obstacles.
+
+use crate::log::{Mode, RunLog};
+use crate::planner::{SolveRecord, Switch};
+use crate::report::{SolveStats, percentile_nearest_rank};
+use serde::Serialize;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EventKind {
+    Collision { obstacle: usize },
+    SupportLeft { cop: [f64; 2], centre: [f64; 2] },
+    NonFinite,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Event {
+    pub t_s: f64,
+    pub kind: EventKind,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub log: RunLog,
+    pub events: Vec<Event>,
+    pub switches: Vec<Switch>,
+    pub solves: Vec<SolveRecord>,
+    pub steps_taken: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Outcome {
+    #[serde(rename = "F1_collision")]
+    F1Collision,
+    #[serde(rename = "F2_balance_lost")]
+    F2BalanceLost,
+    #[serde(rename = "S1_stance_avoid")]
+    S1StanceAvoid,
+    #[serde(rename = "S2_step_avoid")]
+    S2StepAvoid,
+    #[serde(rename = "OK_no_obstacle")]
+    OkNoObstacle,
+}
+
+impl Outcome {
+    /// Table I code (`F1`, `F2`, `S1`, `S2`, `OK`).
+    pub fn code(self) -> &'static str {
+        match self {
+            Outcome::F1Collision => "F1",
+            Outcome::F2BalanceLost => "F2",
+            Outcome::S1StanceAvoid => "S1",
+            Outcome::S2StepAvoid => "S2",
+            Outcome::OkNoObstacle => "OK",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchOut {
+    pub t_s: f64,
+    pub from: Mode,
+    pub to: Mode,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VelocityTracking {
+    /// Averaging window at the end of the run, seconds.
+    pub window_s: f64,
+    pub mean_velocity_mps: [f64; 2],
+    pub mean_command_mps: [f64; 2],
+    /// |mean velocity - mean command| per axis.
+    pub mean_error_mps: [f64; 2],
+    /// RMS of (velocity - command) over the whole run, per axis.
+    pub rms_error_mps: [f64; 2],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SolveSummary {
+    pub count: usize,
+    pub failures: usize,
+    pub median_us: f64,
+    pub p95_us: f64,
+    pub max_us: f64,
+    pub median_iterations: f64,
+    /// Per MPC tick (monitor + stepping MPC), as measured in the loop.
+    pub per_tick: SolveStats,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub outcome: Outcome,
+    pub duration_s: f64,
+    /// Simulated time actually run (shorter than `duration_s` after a fall).
+    pub simulated_s: f64,
+    pub min_clearance_m: Option<f64>,
+    pub min_clearance_t_s: Option<f64>,
+    pub mode_switches: Vec<SwitchOut>,
+    pub steps_taken: usize,
+    pub max_rho_input: f64,
+    pub theta_ub: f64,
+    pub theta_lb: f64,
+    pub first_collision_t_s: Option<f64>,
+    pub balance_lost_t_s: Option<f64>,
+    pub velocity_tracking: VelocityTracking,
+    pub final_com_m: [f64; 2],
+    pub solve: SolveSummary,
+}
+
+pub fn classify(r: &RunResult, has_obstacles: bool) -> Outcome {
+    let first_fail = r.events.iter().find(|e| {
+        matches!(
+            e.kind,
+            EventKind::Collision { .. } | EventKind::SupportLeft { .. } | EventKind::NonFinite
+        )
+    });
+    match first_fail.map(|e| e.kind) {
+        Some(EventKind::Collision { .. }) => Outcome::F1Collision,
+        Some(_) => Outcome::F2BalanceLost,
+        None if !has_obstacles => Outcome::OkNoObstacle,
+        None if r.switches.iter().any(|s| s.to == Mode::Step)
+            || r.log.records.first().is_some_and(|x| x.mode == Mode::Step) =>
+        {
+            Outcome::S2StepAvoid
+        }
+        None => Outcome::S1StanceAvoid,
+    }
+}
+
+pub fn summarize(
+    r: &RunResult,
+    duration_s: f64,
+    has_obstacles: bool,
+    per_tick: SolveStats,
+) -> Summary {
+    let recs = &r.log.records;
+    let simulated_s = recs.last().map_or(0.0, |x| x.t_s);
+    let (min_clearance_m, min_clearance_t_s) = recs
+        .iter()
+        .filter(|x| x.clearance_m.is_finite())
+        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
+        .map_or((None, None), |x| (Some(x.clearance_m), Some(x.t_s)));
+    let window_s = (duration_s / 2.0).min(5.0);
+    let tail: Vec<_> = recs
+        .iter()
+        .filter(|x| x.t_s >= simulated_s - window_s)
+        .collect();
+    let mean = |f: &dyn Fn(&crate::log::TickRecord) -> f64, v: &[&crate::log::TickRecord]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().map(|x| f(x)).sum::<f64>() / v.len() as f64
+        }
+    };
+    let mv = [
+        mean(&|x| x.com_vel_in_world[0], &tail),
+        mean(&|x| x.com_vel_in_world[1], &tail),
+    ];
+    let mc = [
+        mean(&|x| x.cmd_vel[0], &tail),
+        mean(&|x| x.cmd_vel[1], &tail),
+    ];
+    let all: Vec<_> = recs.iter().collect();
+    let rms = |a: usize| mean(&|x| (x.com_vel_in_world[a] - x.cmd_vel[a]).powi(2), &all).sqrt();
+    let mut times: Vec<f64> = r
+        .solves
+        .iter()
+        .filter(|s| s.ok)
+        .map(|s| s.time_us)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let mut iters: Vec<f64> = r
+        .solves
+        .iter()
+        .filter(|s| s.ok)
+        .map(|s| f64::from(s.iterations))
+        .collect();
+    iters.sort_by(f64::total_cmp);
+    Summary {
+        scenario: r.log.scenario.clone(),
+        outcome: classify(r, has_obstacles),
+        duration_s,
+        simulated_s,
+        min_clearance_m,
+        min_clearance_t_s,
+        mode_switches: r
+            .switches
+            .iter()
+            .map(|s| SwitchOut {
+                t_s: s.t_s,
+                from: s.from,
+                to: s.to,
+            })
+            .collect(),
+        steps_taken: r.steps_taken,
+        max_rho_input: recs.iter().map(|x| x.rho_input_m).fold(0.0, f64::max),
+        theta_ub: r.log.theta_ub,
+        theta_lb: r.log.theta_lb,
+        first_collision_t_s: r
+            .events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::Collision { .. }))
+            .map(|e| e.t_s),
+        balance_lost_t_s: r
+            .events
+            .iter()
+            .find(|e| !matches!(e.kind, EventKind::Collision { .. }))
+            .map(|e| e.t_s),
+        velocity_tracking: VelocityTracking {
+            window_s,
+            mean_velocity_mps: mv,
+            mean_command_mps: mc,
+            mean_error_mps: [(mv[0] - mc[0]).abs(), (mv[1] - mc[1]).abs()],
+            rms_error_mps: [rms(0), rms(1)],
+        },
+        final_com_m: recs.last().map_or([0.0; 2], |x| x.com_in_world),
+        solve: SolveSummary {
+            count: r.solves.len(),
+            failures: r.solves.iter().filter(|s| !s.ok).count(),
+            median_us: percentile_nearest_rank(&times, 50.0),
+            p95_us: percentile_nearest_rank(&times, 95.0),
+            max_us: times.last().copied().unwrap_or(0.0),
+            median_iterations: percentile_nearest_rank(&iters, 50.0),
+            per_tick,
+        },
+    }
+}
