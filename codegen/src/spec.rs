@@ -360,21 +360,29 @@ impl Validator<'_> {
         let dt_s = self.number("dt_s", &h.dt_s, 0.0, 1.0, true);
         let step_period_s = self.number("step_period_s", &h.step_period_s, 0.0, 5.0, true);
         let ratio = step_period_s / dt_s;
-        let nodes_per_step =
-            if dt_s > 0.0 && (ratio - ratio.round()).abs() < 1e-9 && ratio.round() >= 1.0 {
-                ratio.round() as usize
-            } else {
-                self.err(
-                    h.step_period_s.span(),
-                    format!("step_period_s / dt_s = {ratio} is not a whole number of nodes"),
-                    "step_period_s an integer multiple (>= 1) of dt_s",
-                );
-                1
-            };
-        if steps * nodes_per_step > 200 {
+        // Bounded before any cast: a huge ratio (dt_s = 1e-300) must be an error, not an overflow.
+        let nodes_per_step = if !(ratio.is_finite() && ratio <= 200.0) {
+            self.err(
+                h.step_period_s.span(),
+                format!("step_period_s / dt_s = {ratio} nodes per step"),
+                "at most 200 intervals (steps * step_period_s / dt_s)",
+            );
+            1
+        } else if (ratio - ratio.round()).abs() < 1e-9 && ratio.round() >= 1.0 {
+            ratio.round() as usize
+        } else {
+            self.err(
+                h.step_period_s.span(),
+                format!("step_period_s / dt_s = {ratio} is not a whole number of nodes"),
+                "step_period_s an integer multiple (>= 1) of dt_s",
+            );
+            1
+        };
+        let intervals = steps.saturating_mul(nodes_per_step);
+        if intervals > 200 {
             self.err(
                 raw.horizon.span(),
-                format!("horizon has {} intervals", steps * nodes_per_step),
+                format!("horizon has {intervals} intervals"),
                 "at most 200 intervals (steps * step_period_s / dt_s)",
             );
         }

@@ -31,7 +31,9 @@ pub fn lipm_interval(exact: bool, omega2: f64, h: f64) -> [f64; 6] {
     if exact {
         let w = omega2.sqrt();
         let (c, s) = ((w * h).cosh(), (w * h).sinh());
-        [c, s / w, 1.0 - c, w * s, c, -w * s]
+        // 1 - cosh(wh) = -2 sinh^2(wh/2), without cancellation for small h.
+        let b1 = -2.0 * (w * h / 2.0).sinh().powi(2);
+        [c, s / w, b1, w * s, c, -w * s]
     } else {
         [1.0, h, 0.0, omega2 * h, 1.0, -omega2 * h]
     }
