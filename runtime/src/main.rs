@@ -4,6 +4,7 @@
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use runtime::scenario::Scenario;
+use std::io::Write;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -88,7 +89,10 @@ fn main() -> ExitCode {
     };
     match runtime::write_outputs(&out, &result, &summary, !no_plots) {
         Ok(o) => {
-            println!(
+            // stdout may be a closed pipe (`| head`): losing these lines is fine, panicking is not.
+            let mut stdout = std::io::stdout().lock();
+            let _ = writeln!(
+                stdout,
                 "{}: outcome {:?} | min clearance {} | switches {} | steps {} | max rho_input {:.4} m | solves {} (median {:.0} us, p95 {:.0} us, failures {})",
                 summary.scenario,
                 summary.outcome,
@@ -103,10 +107,8 @@ fn main() -> ExitCode {
                 summary.solve.p95_us,
                 summary.solve.failures,
             );
-            println!("wrote {}", o.log_csv.display());
-            println!("wrote {}", o.summary_json.display());
-            for p in &o.plots {
-                println!("wrote {}", p.display());
+            for p in [&o.log_csv, &o.summary_json].into_iter().chain(&o.plots) {
+                let _ = writeln!(stdout, "wrote {}", p.display());
             }
             ExitCode::SUCCESS
         }

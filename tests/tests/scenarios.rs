@@ -1,0 +1,122 @@
+//! Closed-loop scenarios on the reduced-order model (backend `lipm`), asserting the paper's
+//! qualitative results (Sec. III-C, Results 1-3) from the shipped scenario files.
+
+use runtime::log::{Mode, TickRecord};
+use runtime::scenario::Scenario;
+use runtime::summary::{Outcome, Summary};
+use std::path::Path;
+
+fn run(name: &str) -> (Vec<TickRecord>, Summary) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../specs/scenarios")
+        .join(name);
+    let sc = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    let (result, summary) = runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
+    (result.log.records, summary)
+}
+
+/// Mean CoM x-velocity over `[t0, t1)` from displacement (exact for a sampled trajectory).
+fn mean_vx(recs: &[TickRecord], t0: f64, t1: f64) -> f64 {
+    let seg: Vec<_> = recs.iter().filter(|r| r.t_s >= t0 && r.t_s < t1).collect();
+    let (a, b) = (seg[0], seg[seg.len() - 1]);
+    (b.com_in_world[0] - a.com_in_world[0]) / (b.t_s - a.t_s)
+}
+
+#[test]
+fn mode_switch_steps_away_and_returns_to_standing() {
+    // Paper Result 3: obstacle from (0.25, 1.5) m moving -y at 0.25 m/s; start standing.
+    let (recs, s) = run("mode_switch.toml");
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "{s:#?}");
+    assert!(
+        s.min_clearance_m.unwrap() > 0.1,
+        "clearance {:?}",
+        s.min_clearance_m
+    );
+    let sw: Vec<_> = s.mode_switches.iter().map(|m| (m.from, m.to)).collect();
+    assert_eq!(
+        sw,
+        vec![(Mode::Stand, Mode::Step), (Mode::Step, Mode::Stand)],
+        "{:?}",
+        s.mode_switches
+    );
+    let (t_up, t_down) = (s.mode_switches[0].t_s, s.mode_switches[1].t_s);
+    // The switch to stepping happens while the obstacle approaches (it passes y = 0 at t = 6 s)
+    // and is caused by rho_input crossing theta_ub.
+    assert!(t_up > 1.0 && t_up < 6.0, "stepping started at {t_up} s");
+    let at_switch = recs.iter().find(|r| r.t_s >= t_up).unwrap();
+    assert!(
+        at_switch.rho_input_m > s.theta_ub,
+        "rho {} at switch",
+        at_switch.rho_input_m
+    );
+    // Standing resumes after the obstacle has moved on, with rho_input below theta_lb.
+    assert!(t_down > 6.0, "standing resumed at {t_down} s");
+    let after = recs.iter().find(|r| r.t_s >= t_down).unwrap();
+    assert!(
+        after.rho_input_m < s.theta_lb,
+        "rho {} at return",
+        after.rho_input_m
+    );
+    assert_eq!(recs.last().unwrap().mode, Mode::Stand);
+    // Back near the origin, at rest, with both feet down.
+    let last = recs.last().unwrap();
+    assert!(
+        last.com_in_world[0].hypot(last.com_in_world[1]) < 0.1,
+        "{:?}",
+        last.com_in_world
+    );
+    assert!(last.com_vel_in_world[0].hypot(last.com_vel_in_world[1]) < 0.05);
+    assert!(s.steps_taken >= 4);
+    assert_eq!(s.solve.failures, 0);
+}
+
+#[test]
+fn static_obstacle_slows_passes_beside_and_recovers_speed() {
+    // Paper Result 2a: forward at 1.0 m/s with a static obstacle ahead (x = 3 m).
+    let (recs, s) = run("static_obstacle.toml");
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "{s:#?}");
+    assert!(
+        s.min_clearance_m.unwrap() > 0.1,
+        "clearance {:?}",
+        s.min_clearance_m
+    );
+    // Slows while approaching: some 1 s window before the obstacle is >= 10 % below command.
+    let slowest = (0..6)
+        .map(|i| mean_vx(&recs, 1.0 + 0.5 * i as f64, 2.0 + 0.5 * i as f64))
+        .fold(f64::INFINITY, f64::min);
+    assert!(slowest < 0.9, "slowest 1 s mean vx {slowest}");
+    // Passes beside it: when level with the obstacle, laterally off its centre by > radius.
+    let level = recs
+        .iter()
+        .find(|r| r.com_in_world[0] >= 3.0)
+        .expect("never reached the obstacle");
+    assert!(
+        (level.com_in_world[1] - 0.05).abs() > 0.3,
+        "y {} when level",
+        level.com_in_world[1]
+    );
+    // Speed recovers: last 3 s within 10 % of the command.
+    let v_end = mean_vx(&recs, 7.0, 10.0);
+    assert!((v_end - 1.0).abs() < 0.1, "final mean vx {v_end}");
+}
+
+#[test]
+fn walks_forward_at_1_5_mps() {
+    // Paper Result 1: 1.5 m/s forward, no obstacle.
+    let (_, s) = run("walk_forward.toml");
+    assert_eq!(s.outcome, Outcome::OkNoObstacle);
+    let v = s.velocity_tracking.mean_velocity_mps;
+    assert!((v[0] - 1.5).abs() < 0.15, "mean velocity {v:?} (10 % band)");
+    assert!(v[1].abs() < 0.05, "lateral drift {v:?}");
+    assert!(s.steps_taken >= 20);
+}
+
+#[test]
+fn walks_sideways_at_0_5_mps() {
+    // Paper Result 1: 0.5 m/s sideways, no obstacle.
+    let (_, s) = run("walk_sideways.toml");
+    assert_eq!(s.outcome, Outcome::OkNoObstacle);
+    let v = s.velocity_tracking.mean_velocity_mps;
+    assert!((v[1] - 0.5).abs() < 0.05, "mean velocity {v:?} (10 % band)");
+    assert!(v[0].abs() < 0.05, "forward drift {v:?}");
+}
