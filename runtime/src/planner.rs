@@ -158,6 +158,10 @@ impl Planner {
                 Target::Step => steps.iter_mut().collect(),
             };
             for s in targets {
+                // A top-level override of a stepping-only quantity means the stepping MPCs.
+                if o.target == Target::Both && !has_quantity(s.mpc.kind, o.tunable) {
+                    continue;
+                }
                 if !s.mpc.is_tunable(o.tunable) {
                     errors.push(sc.error_at(
                         o.span.clone(),
@@ -560,6 +564,13 @@ fn places_left_foot(stance: Side, j: usize) -> bool {
 enum Which {
     Stand,
     Step(usize),
+}
+
+/// Whether an MPC of this kind has the quantity at all (stand MPCs plan no steps).
+fn has_quantity(kind: VariantKind, t: cassie_support::Tunable) -> bool {
+    use cassie_support::Tunable as T;
+    !(kind == VariantKind::Stand
+        && matches!(t, T::StepLength | T::CrossStepSlack | T::CrossMinWidth))
 }
 
 fn apply_override(input: &mut Input, t: cassie_support::Tunable, v: [f64; 2]) {

@@ -342,7 +342,8 @@ impl V<'_> {
                 Command::Hold
             }
         };
-        if !matches!(command, Command::Velocity { .. }) && !c.schedule.is_empty() {
+        let kind_known = matches!(c.kind.get_ref().as_str(), "hold" | "velocity" | "target");
+        if kind_known && !matches!(command, Command::Velocity { .. }) && !c.schedule.is_empty() {
             self.err(
                 raw.command.span(),
                 "`schedule` needs kind = \"velocity\"",
@@ -460,7 +461,11 @@ impl V<'_> {
             }
         }
         if theta_lb > theta_ub {
-            let span = raw.overrides.get("theta_lb").map_or(0..0, |v| v.span());
+            let span = raw
+                .overrides
+                .get("theta_lb")
+                .or_else(|| raw.overrides.get("theta_ub"))
+                .map_or(0..0, |v| v.span());
             self.err(
                 span,
                 format!("theta_lb = {theta_lb} exceeds theta_ub = {theta_ub}"),
@@ -487,9 +492,17 @@ impl V<'_> {
                     }
                 };
             }
-            for (field, slot) in [
-                (&p.switch_hold_solves, &mut switch_hold_solves),
-                (&p.return_hold_solves, &mut return_hold_solves),
+            for (what, field, slot) in [
+                (
+                    "switch_hold_solves",
+                    &p.switch_hold_solves,
+                    &mut switch_hold_solves,
+                ),
+                (
+                    "return_hold_solves",
+                    &p.return_hold_solves,
+                    &mut return_hold_solves,
+                ),
             ] {
                 if let Some(n) = field {
                     let x = *n.get_ref();
@@ -498,7 +511,7 @@ impl V<'_> {
                     } else {
                         self.err(
                             n.span(),
-                            format!("{x} solves is out of range"),
+                            format!("planner.{what} = {x} is out of range"),
                             "an integer in [1, 1000]",
                         );
                     }
@@ -583,9 +596,14 @@ impl V<'_> {
             _ => 1e9,
         };
         if value.iter().any(|x| !x.is_finite() || *x < 0.0 || *x > hi) {
+            let shown = if pair_valued {
+                format!("[{}, {}]", value[0], value[1])
+            } else {
+                value[0].to_string()
+            };
             self.err(
                 span,
-                format!("{full_key} = {value:?} is out of range"),
+                format!("{full_key} = {shown} is out of range"),
                 format!("values in [0, {hi}]"),
             );
             return;

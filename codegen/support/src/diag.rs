@@ -26,7 +26,7 @@ pub struct LocatedError {
 
 /// All problems found in one or more files (validation reports every error, not just the first).
 #[derive(Debug, thiserror::Error, Diagnostic)]
-#[error("{} spec error(s):\n{}", .errors.len(), render_list(.errors))]
+#[error("{} input error(s):\n{}", .errors.len(), render_list(.errors))]
 pub struct LocatedErrors {
     #[related]
     pub errors: Vec<LocatedError>,

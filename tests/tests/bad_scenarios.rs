@@ -1,0 +1,716 @@
+//! Malformed scenario files get an error a person can act on (file:line:column, what was wrong,
+//! what is allowed), and the scenario parser never panics on user input.
+//!
+//! Each fixture in `tests/fixtures/bad_scenarios/` is one frozen, valid scenario (every section:
+//! command with a schedule, an obstacle, overrides, `[overrides.stand]`, `[planner]`) with one or
+//! two lines replaced; line 1, a comment, names the defect. The expected line and column are those
+//! of the offending key or value, or of the table that lacks a key (`[command]`), or 1:1 for a
+//! key missing from the top level (the TOML layer reports the root table there).
+//! `step_w_cross_not_tunable.toml` parses; it is rejected later, by `Planner::new`.
+
+use cassie_support::diag::{LocatedErrors, SourceFile};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use runtime::planner::{Planner, PlannerError};
+use runtime::scenario::Scenario;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn fixture_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/bad_scenarios")
+}
+
+fn fixture(name: &str) -> SourceFile {
+    let path = fixture_dir().join(format!("{name}.toml"));
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()));
+    SourceFile {
+        name: format!("{name}.toml"),
+        text,
+    }
+}
+
+/// `specs/scenarios/*.toml`, sorted, as (workspace-relative name, text).
+fn real_scenarios() -> Vec<SourceFile> {
+    let dir = root().join("specs/scenarios");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .collect();
+    names.sort();
+    names
+        .into_iter()
+        .map(|n| {
+            let name = format!("specs/scenarios/{n}");
+            let text = std::fs::read_to_string(root().join(&name)).expect("read scenario");
+            SourceFile { name, text }
+        })
+        .collect()
+}
+
+/// Robot placement used by the `lipm` backend (`runtime::lipm::run`).
+const COM0: [f64; 2] = [0.0, 0.0];
+const FEET: [[f64; 2]; 2] = [[0.0, 0.135], [0.0, -0.135]];
+
+/// One malformed scenario and the first error it must produce.
+struct Case {
+    fixture: &'static str,
+    line: usize,
+    column: usize,
+    /// Substring of the message.
+    message: &'static str,
+    /// Substring of `expected` (the help line); `None` where the message itself says what is
+    /// allowed (errors from the TOML/serde layer carry no separate help).
+    expected: Option<&'static str>,
+}
+
+const fn case(
+    fixture: &'static str,
+    line: usize,
+    column: usize,
+    message: &'static str,
+    expected: Option<&'static str>,
+) -> Case {
+    Case {
+        fixture,
+        line,
+        column,
+        message,
+        expected,
+    }
+}
+
+const CASES: &[Case] = &[
+    // Unknown keys: the serde layer names the key and lists the allowed ones, at the key.
+    case(
+        "unknown_top_key",
+        5,
+        1,
+        "unknown field `colour`, expected one of `name`, `duration_s`, `backend`, `start_mode`, \
+         `command`, `obstacle`, `overrides`, `planner`",
+        None,
+    ),
+    case(
+        "unknown_command_key",
+        9,
+        1,
+        "unknown field `speed`, expected one of `kind`, `velocity`, `target`, `schedule`",
+        None,
+    ),
+    case(
+        "unknown_obstacle_key",
+        17,
+        1,
+        "unknown field `mass`, expected one of `position`, `velocity`, `radius`, \
+         `danger_radius`, `appear_s`, `vanish_s`",
+        None,
+    ),
+    // `duration_s = "5.0"`: at the value.
+    case(
+        "wrong_type",
+        3,
+        14,
+        "invalid type: string \"5.0\", expected f64",
+        None,
+    ),
+    case("missing_duration", 1, 1, "missing field `duration_s`", None),
+    case("empty", 1, 1, "missing field `name`", None),
+    // `duration_s = 5.0.1`: the second `.` (column 17) is where the float stops parsing.
+    case("syntax_error", 3, 17, "invalid float", None),
+    case(
+        "duration_zero",
+        3,
+        14,
+        "duration_s = 0 is out of range",
+        Some("a number in [0.01, 3600]"),
+    ),
+    case(
+        "nan_duration",
+        3,
+        14,
+        "duration_s = NaN is out of range",
+        Some("a number in [0.01, 3600]"),
+    ),
+    case(
+        "unknown_backend",
+        4,
+        11,
+        "unknown backend `gazebo`",
+        Some("\"lipm\" or \"mujoco\""),
+    ),
+    case(
+        "unknown_start_mode",
+        5,
+        14,
+        "unknown start_mode `crouch`",
+        Some("\"stand\" or \"step\""),
+    ),
+    case(
+        "unknown_command_kind",
+        8,
+        8,
+        "unknown command kind `jump`",
+        Some("\"hold\", \"velocity\" or \"target\""),
+    ),
+    // A key missing from `[command]` is reported at its header (line 7).
+    case(
+        "velocity_without_velocity",
+        7,
+        1,
+        "kind = \"velocity\" needs `velocity`",
+        Some("velocity = [vx, vy] in m/s"),
+    ),
+    case(
+        "velocity_too_fast",
+        9,
+        12,
+        "command.velocity = [9, 0] is out of range",
+        Some("|value| <= 3"),
+    ),
+    // The second entry's `t_s` (column 59), equal to the first.
+    case(
+        "schedule_not_increasing",
+        10,
+        59,
+        "schedule times must increase",
+        Some("t_s strictly increasing"),
+    ),
+    case(
+        "schedule_on_hold",
+        7,
+        1,
+        "`schedule` needs kind = \"velocity\"",
+        Some("no schedule for hold/target"),
+    ),
+    case(
+        "danger_below_radius",
+        16,
+        17,
+        "danger_radius is smaller than radius",
+        Some("danger_radius >= radius"),
+    ),
+    case(
+        "vanish_not_after_appear",
+        18,
+        12,
+        "vanish_s is not after appear_s",
+        Some("vanish_s > appear_s"),
+    ),
+    // Override errors are located at the value (the key carries no span).
+    case(
+        "unknown_override",
+        23,
+        15,
+        "unknown override `w_avoidance`",
+        Some("one of w_target, w_target_vel, w_cop, w_cop_slack, w_avoid, w_step, w_cross, u_off"),
+    ),
+    // Keys inside `[overrides.stand]` are located at that table's header (line 25).
+    case(
+        "unknown_stand_override",
+        25,
+        1,
+        "unknown override `stand.w_copp`",
+        Some("[overrides.stand], [overrides.step]"),
+    ),
+    case(
+        "overrides_step_not_table",
+        23,
+        8,
+        "overrides.step must be a table",
+        Some("[overrides.step] with weight overrides"),
+    ),
+    case(
+        "theta_lb_above_ub",
+        22,
+        12,
+        "theta_lb = 0.05 exceeds theta_ub = 0.04",
+        Some("theta_lb <= theta_ub (hysteresis)"),
+    ),
+    // Only theta_ub written (below the default theta_lb = 0.001): located at theta_ub.
+    case(
+        "theta_ub_below_default_lb",
+        21,
+        12,
+        "theta_lb = 0.001 exceeds theta_ub = 0.0005",
+        Some("theta_lb <= theta_ub (hysteresis)"),
+    ),
+    case(
+        "u_off_not_pair",
+        23,
+        9,
+        "u_off must be a pair",
+        Some("[x, y]"),
+    ),
+    case(
+        "negative_weight",
+        23,
+        11,
+        "w_avoid = -1 is out of range",
+        Some("values in [0, 1000000000]"),
+    ),
+    case(
+        "unknown_linearization",
+        29,
+        17,
+        "unknown linearization `tangent`",
+        Some("\"previous_plan\" or \"current_com\""),
+    ),
+    case(
+        "switch_hold_zero",
+        30,
+        22,
+        "planner.switch_hold_solves = 0 is out of range",
+        Some("an integer in [1, 1000]"),
+    ),
+    case(
+        "return_hold_huge",
+        31,
+        22,
+        "planner.return_hold_solves = 5000 is out of range",
+        Some("an integer in [1, 1000]"),
+    ),
+];
+
+/// Fixtures not in `CASES` (checked by their own tests).
+const OTHER_FIXTURES: &[&str] = &["step_w_cross_not_tunable"];
+
+fn parse_no_panic(src: &SourceFile) -> Result<Scenario, LocatedErrors> {
+    let src = src.clone();
+    let name = src.name.clone();
+    catch_unwind(AssertUnwindSafe(move || Scenario::parse(src)))
+        .unwrap_or_else(|_| panic!("Scenario::parse panicked on {name}"))
+}
+
+#[test]
+fn every_fixture_is_covered() {
+    let mut on_disk: Vec<String> = std::fs::read_dir(fixture_dir())
+        .expect("fixture dir")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".toml"))
+        .map(|n| n.trim_end_matches(".toml").to_string())
+        .collect();
+    on_disk.sort();
+    let mut listed: Vec<String> = CASES
+        .iter()
+        .map(|c| c.fixture.to_string())
+        .chain(OTHER_FIXTURES.iter().map(|s| s.to_string()))
+        .collect();
+    listed.sort();
+    assert_eq!(on_disk, listed, "fixtures on disk vs. cases in this test");
+    assert!(CASES.len() >= 16);
+}
+
+#[test]
+fn bad_scenarios_report_located_actionable_errors() {
+    let mut failures = Vec::new();
+    for c in CASES {
+        let src = fixture(c.fixture);
+        let errs = match parse_no_panic(&src) {
+            Ok(_) => {
+                failures.push(format!("{}: parsed OK, expected an error", c.fixture));
+                continue;
+            }
+            Err(e) => e,
+        };
+        let Some(first) = errs.errors.first() else {
+            failures.push(format!("{}: Err with no errors", c.fixture));
+            continue;
+        };
+        let shown = first.to_string();
+        let loc = format!("{}.toml:{}:{}: ", c.fixture, c.line, c.column);
+        let ok_loc = shown.starts_with(&loc)
+            && (first.line, first.column) == (c.line, c.column)
+            && first.file == format!("{}.toml", c.fixture);
+        let ok_msg = first.message.contains(c.message) && shown.contains(c.message);
+        let ok_help = match c.expected {
+            None => true,
+            Some(x) => first.expected.as_deref().is_some_and(|e| e.contains(x)),
+        };
+        if !(ok_loc && ok_msg && ok_help) {
+            failures.push(format!(
+                "{}: got `{shown}` (expected: {:?}); want `{loc}...{}...` with help containing {:?}",
+                c.fixture, first.expected, c.message, c.expected
+            ));
+        }
+        // Each fixture has exactly one defect, so exactly one error (no follow-on noise such
+        // as "`schedule` needs kind = velocity" after an unknown kind).
+        if errs.errors.len() != 1 {
+            failures.push(format!(
+                "{}: {} errors for one defect:\n{errs}",
+                c.fixture,
+                errs.errors.len()
+            ));
+        }
+        // The aggregate message lists every error with its location; the miette rendering
+        // (which slices the source by span) works.
+        assert!(
+            errs.to_string().contains(&shown),
+            "{}: LocatedErrors display lacks the first error",
+            c.fixture
+        );
+        let rendered = cassie_codegen::render(&errs);
+        assert!(
+            rendered.contains(c.message.split('`').next().unwrap_or("")),
+            "{}: rendering lacks the message:\n{rendered}",
+            c.fixture
+        );
+    }
+    assert!(failures.is_empty(), "\n{}", failures.join("\n"));
+}
+
+/// `Scenario::load` names the file as given (the CLI passes the user's path through).
+#[test]
+fn load_names_the_path_and_reports_unreadable_files() {
+    let path = fixture_dir().join("unknown_backend.toml");
+    let err = Scenario::load(&path).expect_err("bad backend");
+    let want = format!("{}:4:11: unknown backend `gazebo`", path.display());
+    assert!(err.errors[0].to_string().starts_with(&want), "{err}");
+
+    let missing = fixture_dir().join("no_such_scenario.toml");
+    let err = Scenario::load(&missing).expect_err("missing file");
+    let shown = err.errors[0].to_string();
+    assert!(
+        shown.starts_with(&format!("{}:", missing.display())) && shown.contains("cannot read"),
+        "{shown}"
+    );
+}
+
+/// `[overrides.step] w_cross = 5.0`: `costs.cross_step_slack` is not marked tunable in
+/// `specs/mpc/step.toml`, so the compiled stepping MPCs cannot take it. The scenario parses (the
+/// parser does not know the compiled MPCs); `Planner::new` rejects it, located at the override
+/// and naming the spec key and the spec file to change.
+#[test]
+fn non_tunable_override_names_the_spec_key_and_file() {
+    let src = fixture("step_w_cross_not_tunable");
+    let sc = parse_no_panic(&src).expect("the scenario itself is well-formed");
+    assert_eq!(sc.mpc_overrides.len(), 2, "w_avoid and step.w_cross");
+    let err = match Planner::new(&sc, COM0, FEET) {
+        Ok(_) => panic!("a non-tunable override was accepted"),
+        Err(e) => e,
+    };
+    let PlannerError::Overrides(errs) = &err else {
+        panic!("want PlannerError::Overrides, got {err}");
+    };
+    assert_eq!(errs.errors.len(), 1, "{err}");
+    let first = &errs.errors[0];
+    // Located at the `[overrides.step]` table that holds the key (line 25).
+    assert!(
+        first
+            .to_string()
+            .starts_with("step_w_cross_not_tunable.toml:25:1: "),
+        "{first}"
+    );
+    assert!(
+        first.message.contains("`step.w_cross` is not tunable"),
+        "{first}"
+    );
+    let help = first.expected.as_deref().unwrap_or("");
+    assert!(
+        help.contains("costs.cross_step_slack") && help.contains("specs/mpc/step.toml"),
+        "help must name the spec key and file: {help:?}"
+    );
+    // The rendered error (what the CLI prints) carries both as well.
+    let shown = err.to_string();
+    assert!(
+        shown.contains("costs.cross_step_slack") && shown.contains("specs/mpc/step.toml"),
+        "{shown}"
+    );
+    let rendered = cassie_codegen::render(&err);
+    assert!(rendered.contains("specs/mpc/step.toml"), "{rendered}");
+    // Simulating it fails the same way (no panic, no run).
+    match runtime::simulate(&sc, |_| {}) {
+        Err(runtime::RunError::Planner(PlannerError::Overrides(_))) => {}
+        Err(e) => panic!("want an override error, got {e}"),
+        Ok(_) => panic!("simulate accepted a non-tunable override"),
+    }
+}
+
+/// A step-only quantity written at the top level of `[overrides]` (which applies to both MPCs)
+/// must either be applied to the stepping MPCs, or be rejected with help the user can follow.
+/// Telling them to mark `costs.step_length` tunable in `specs/mpc/stand.toml` is not such help:
+/// the spec validator rejects `costs.step_length` in a stand spec ("only valid for kind =
+/// \"step\"", see `tests/fixtures/bad_specs/step_only_key_in_stand.toml`).
+#[test]
+fn step_only_override_at_top_level_is_actionable() {
+    let mut bugs = Vec::new();
+    for line in [
+        "w_step = [50.0, 10.0]",
+        "w_cross = 5.0",
+        "cross_min_width = 0.12",
+    ] {
+        let text = format!(
+            "name = \"top_level_step_only\"\nduration_s = 1.0\nbackend = \"lipm\"\n\n\
+             [command]\nkind = \"hold\"\n\n[overrides]\n{line}\n"
+        );
+        let sc = parse_no_panic(&SourceFile {
+            name: "top_level_step_only.toml".into(),
+            text,
+        })
+        .unwrap_or_else(|e| panic!("{line}: {e}"));
+        match Planner::new(&sc, COM0, FEET) {
+            Ok(_) => {}
+            Err(PlannerError::Overrides(errs)) => {
+                for e in &errs.errors {
+                    let help = e.expected.as_deref().unwrap_or("");
+                    if help.contains("specs/mpc/stand.toml") {
+                        bugs.push(format!("`{line}`: {e} (help: {help})"));
+                    }
+                }
+            }
+            Err(e) => panic!("{line}: {e}"),
+        }
+    }
+    assert!(
+        bugs.is_empty(),
+        "BUG in runtime/src/planner.rs (Planner::new, `Target::Both` overrides): a step-only \
+         quantity is checked against the stand MPC, which cannot have it; apply it to the MPCs \
+         that have the quantity, or say \"write it under [overrides.step]\":\n{}",
+        bugs.join("\n")
+    );
+}
+
+#[test]
+fn real_scenarios_parse_and_build_a_planner() {
+    let all = real_scenarios();
+    assert!(all.len() >= 4, "only {} scenarios found", all.len());
+    for src in all {
+        let sc = parse_no_panic(&src).unwrap_or_else(|e| panic!("{}: {e}", src.name));
+        assert!(!sc.name.is_empty() && sc.duration_s > 0.0, "{}", src.name);
+        assert_eq!(sc.file, src.name);
+        // The overrides it writes are tunable in the compiled MPCs.
+        if let Err(e) = Planner::new(&sc, COM0, FEET) {
+            panic!("{}: Planner::new: {e}", src.name);
+        }
+        // Through the path, as the CLI loads it.
+        let loaded =
+            Scenario::load(&root().join(&src.name)).unwrap_or_else(|e| panic!("{}: {e}", src.name));
+        assert_eq!(loaded.name, sc.name);
+    }
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    p.downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| p.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "<non-string panic>".into())
+}
+
+/// Tokens spliced into scenarios by the mutation test: TOML punctuation, extreme and non-finite
+/// numbers, multi-byte characters (span/column arithmetic), and valid-looking keys and tables.
+const TOKENS: &[&str] = &[
+    "0",
+    "-1",
+    "1e308",
+    "1e309",
+    "-0.0",
+    "nan",
+    "inf",
+    "-inf",
+    "99999999999999999999",
+    "9223372036854775807",
+    "-9223372036854775808",
+    "0.0000001",
+    "\"",
+    "'",
+    "[",
+    "]",
+    "{",
+    "}",
+    "=",
+    ",",
+    ".",
+    "\n",
+    "#",
+    "\t",
+    "é",
+    "€",
+    "🦀",
+    "\u{0}",
+    "\r\n",
+    "[[",
+    "]]",
+    "true",
+    "\"lipm\"",
+    "\"mujoco\"",
+    "\"hold\"",
+    "\"velocity\"",
+    "\"target\"",
+    "\"step\"",
+    "\"current_com\"",
+    "[]",
+    "{}",
+    "[0.1, 0.2]",
+    "kind = \"target\"\n",
+    "target = [1.0, 2.0]\n",
+    "[[obstacle]]\nposition = [0.0, 0.0]\nradius = 0.3\ndanger_radius = 0.3\n",
+    "[overrides.step]\n",
+    "[overrides.stand]\n",
+    "u_off = [0.1, 0.1]\n",
+    "w_step = [1.0, 2.0]\n",
+    "theta_ub = 0.0\n",
+    "step.w_avoid = 10.0\n",
+    "schedule = [{ t_s = 0.0, velocity = [0.1, 0.0] }]\n",
+    "vanish_s = 1e300\n",
+    "[planner]\nswitch_hold_solves = 9223372036854775807\n",
+];
+
+fn char_boundary(s: &str, mut i: usize) -> usize {
+    i = i.min(s.len());
+    while !s.is_char_boundary(i) {
+        i -= 1;
+    }
+    i
+}
+
+fn mutate(text: &str, rng: &mut ChaCha8Rng) -> String {
+    let mut s = text.to_string();
+    for _ in 0..rng.random_range(1..=3) {
+        let len = s.len();
+        let at = char_boundary(&s, rng.random_range(0..=len));
+        match rng.random_range(0..8) {
+            0 => s.truncate(at),
+            1 => {
+                let end = char_boundary(&s, at + rng.random_range(1..24));
+                s.replace_range(at..end, "");
+            }
+            2 | 3 => {
+                let t = TOKENS[rng.random_range(0..TOKENS.len())];
+                s.insert_str(at, t);
+            }
+            4 => {
+                // Replace one character by a token.
+                let end = if at < s.len() {
+                    at + s[at..].chars().next().map_or(0, char::len_utf8)
+                } else {
+                    at
+                };
+                let t = TOKENS[rng.random_range(0..TOKENS.len())];
+                s.replace_range(at..end, t);
+            }
+            5 => {
+                // Duplicate or drop a line.
+                let lines: Vec<&str> = s.split('\n').collect();
+                let i = rng.random_range(0..lines.len());
+                let mut out: Vec<&str> = lines.clone();
+                if rng.random_bool(0.5) {
+                    out.insert(i, lines[i]);
+                } else {
+                    out.remove(i);
+                }
+                s = out.join("\n");
+            }
+            6 => {
+                // Raw byte flip, made valid UTF-8 again the way a lossy reader would.
+                let mut b = s.clone().into_bytes();
+                if !b.is_empty() {
+                    let i = rng.random_range(0..b.len());
+                    b[i] ^= 1 << rng.random_range(0..8);
+                }
+                s = String::from_utf8_lossy(&b).into_owned();
+            }
+            _ => {
+                // Replace the next number with an extreme one.
+                if let Some(off) = s[at..].find(|c: char| c.is_ascii_digit()) {
+                    let start = at + off;
+                    let end = s[start..]
+                        .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e'))
+                        .map_or(s.len(), |e| start + e);
+                    let t = [
+                        "0",
+                        "-3",
+                        "1e-9",
+                        "1e300",
+                        "4294967296",
+                        "nan",
+                        "0.3333",
+                        "3600",
+                    ][rng.random_range(0..8)];
+                    s.replace_range(start..end, t);
+                }
+            }
+        }
+    }
+    s
+}
+
+/// 200 seeded mutations of every fixture and of every real scenario: parsing, displaying and
+/// rendering the errors (which slices the source by span) must never panic; a mutant that parses
+/// must also survive `Planner::new` (overrides applied or rejected with an error).
+#[test]
+fn parser_never_panics_on_mutated_scenarios() {
+    let mut seeds: Vec<SourceFile> = CASES.iter().map(|c| fixture(c.fixture)).collect();
+    seeds.extend(OTHER_FIXTURES.iter().map(|f| fixture(f)));
+    seeds.extend(real_scenarios());
+    let mut rng = ChaCha8Rng::seed_from_u64(0x5ce_a210);
+    let mut panics: Vec<String> = Vec::new();
+    let (mut n_ok, mut n_err, mut n_planner_err) = (0, 0, 0);
+    for seed in &seeds {
+        for i in 0..200 {
+            let src = SourceFile {
+                name: format!("{}#{i}", seed.name),
+                text: mutate(&seed.text, &mut rng),
+            };
+            let r = catch_unwind(AssertUnwindSafe(|| match Scenario::parse(src.clone()) {
+                Ok(sc) => {
+                    assert!(sc.duration_s.is_finite() && sc.duration_s > 0.0);
+                    assert!(sc.theta_lb <= sc.theta_ub);
+                    match Planner::new(&sc, COM0, FEET) {
+                        Ok(_) => (true, false),
+                        Err(e) => {
+                            let _ = cassie_codegen::render(&e);
+                            (true, true)
+                        }
+                    }
+                }
+                Err(e) => {
+                    let _ = e.to_string();
+                    assert!(!e.errors.is_empty());
+                    for x in &e.errors {
+                        assert!(x.line >= 1 && x.column >= 1);
+                        assert_eq!(x.file, src.name);
+                    }
+                    let _ = cassie_codegen::render(&e);
+                    (false, false)
+                }
+            }));
+            match r {
+                Ok((true, planner_err)) => {
+                    n_ok += 1;
+                    n_planner_err += usize::from(planner_err);
+                }
+                Ok((false, _)) => n_err += 1,
+                Err(p) => panics.push(format!(
+                    "{}: {} -- input:\n{}\n",
+                    src.name,
+                    panic_message(&*p),
+                    src.text
+                )),
+            }
+        }
+    }
+    assert!(
+        panics.is_empty(),
+        "{} of {} mutated scenarios panicked; first:\n{}",
+        panics.len(),
+        n_ok + n_err + panics.len(),
+        panics
+            .iter()
+            .take(2)
+            .cloned()
+            .collect::<Vec<_>>()
+            .join("\n")
+    );
+    // The mutations must exercise both outcomes (otherwise the test tests nothing).
+    assert!(n_err > 2000, "only {n_err} mutated scenarios were rejected");
+    assert!(n_ok > 50, "only {n_ok} mutated scenarios parsed");
+    eprintln!(
+        "mutants: {n_ok} parsed ({n_planner_err} rejected by Planner::new), {n_err} rejected"
+    );
+}

@@ -1,0 +1,383 @@
+//! End-to-end checks of the `cassie-avoid` binary: a short run writes its log, summary and
+//! plots; bad input gives a located message and a non-zero exit code, never a panic.
+//!
+//! Finding the binary: `env!("CARGO_BIN_EXE_cassie-avoid")` exists only inside the `runtime`
+//! package, and `cargo test -p cassie-tests` / `cargo nextest run -p cassie-tests` build
+//! `runtime` as a library only (cargo builds a package's binaries for *its own* integration
+//! tests, not for dependents; artifact dependencies that would change this are unstable). So the
+//! binary may be missing or stale when these tests run. The first test to need it runs
+//! `cargo build -p runtime --bin cassie-avoid` once per test process (a no-op when it is fresh)
+//! with the profile and target directory of this test executable, which lives in
+//! `<target>/<profile-dir>/deps/` (the binary goes to `<target>/<profile-dir>/`). Neither
+//! `cargo test` nor nextest holds the build-directory lock while tests run, so this does not
+//! deadlock; it waits if another build holds the lock. `CASSIE_AVOID_BIN` overrides the path
+//! (for a binary built elsewhere), and then nothing is built.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ lives one level below the workspace root")
+        .to_path_buf()
+}
+
+/// `cargo build` arguments selecting the profile whose output directory is `dir_name`.
+fn profile_args(dir_name: &str) -> Vec<String> {
+    match dir_name {
+        // `dev` and `test` both build into `debug/`.
+        "debug" => vec![],
+        "release" => vec!["--release".into()],
+        other => vec!["--profile".into(), other.into()],
+    }
+}
+
+fn build_binary() -> PathBuf {
+    if let Some(p) = std::env::var_os("CASSIE_AVOID_BIN") {
+        let p = PathBuf::from(p);
+        assert!(
+            p.is_file(),
+            "CASSIE_AVOID_BIN={} is not a file",
+            p.display()
+        );
+        return p;
+    }
+    let exe = std::env::current_exe().expect("path of the test executable");
+    let deps = exe.parent().expect("test executable has a parent dir");
+    let profile_dir = deps
+        .parent()
+        .expect("test executable lives in <target>/<profile>/deps/");
+    let target_dir = profile_dir
+        .parent()
+        .expect("<target>/<profile>/ has a parent");
+    let profile = profile_dir
+        .file_name()
+        .and_then(|n| n.to_str())
+        .expect("profile dir name");
+    let out = Command::new(env!("CARGO"))
+        .current_dir(workspace_root())
+        .args(["build", "--quiet", "-p", "runtime", "--bin", "cassie-avoid"])
+        .args(profile_args(profile))
+        .arg("--target-dir")
+        .arg(target_dir)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", env!("CARGO")));
+    assert!(
+        out.status.success(),
+        "`cargo build -p runtime --bin cassie-avoid` (profile dir `{profile}`) failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bin = profile_dir.join(format!("cassie-avoid{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        bin.is_file(),
+        "cassie-avoid not found at {} after building it (set CASSIE_AVOID_BIN to override)",
+        bin.display()
+    );
+    bin
+}
+
+fn binary() -> &'static Path {
+    static BIN: OnceLock<PathBuf> = OnceLock::new();
+    BIN.get_or_init(build_binary)
+}
+
+/// A fresh, empty directory for one test (removed first if a previous run left it).
+fn temp_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cassie-cli-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    dir
+}
+
+fn run(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(binary())
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", binary().display()))
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn describe(out: &Output) -> String {
+    format!(
+        "exit {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        out.status.code(),
+        text(&out.stdout),
+        text(&out.stderr)
+    )
+}
+
+fn assert_no_panic(out: &Output) {
+    let all = format!("{}{}", text(&out.stdout), text(&out.stderr));
+    assert!(
+        !all.contains("panicked"),
+        "the binary panicked:\n{}",
+        describe(out)
+    );
+    // A panic exits with 101; a signal has no code.
+    assert!(
+        out.status.code().is_some_and(|c| c != 101),
+        "abnormal exit:\n{}",
+        describe(out)
+    );
+}
+
+const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// Standing still for 2 s with a static obstacle 3 m away: nothing should happen, and every
+/// output is written.
+const QUIET_SCENARIO: &str = r#"
+name = "cli_quiet"
+duration_s = 2.0
+backend = "lipm"
+start_mode = "stand"
+
+[command]
+kind = "hold"
+
+[[obstacle]]
+position = [3.0, 0.0]
+radius = 0.3
+danger_radius = 0.9
+"#;
+
+#[test]
+fn run_writes_log_summary_and_plots() {
+    let dir = temp_dir("run");
+    let scenario = dir.join("quiet.toml");
+    std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("cli_quiet: outcome"), "{stdout}");
+
+    // log.csv: a header and one row per 1 kHz tick, t_s = 0, 0.001, ..., 1.999.
+    let csv = std::fs::read_to_string(out_dir.join("log.csv")).expect("log.csv written");
+    let lines: Vec<&str> = csv.lines().collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(header[0], "t_s", "header: {}", lines[0]);
+    for col in ["com_x", "cop_x", "rho_input_m", "clearance_m", "obs0_x"] {
+        assert!(header.contains(&col), "no column {col}: {}", lines[0]);
+    }
+    assert_eq!(lines.len(), 1 + 2000, "header + 2000 rows at 1 kHz for 2 s");
+    for (i, row) in lines[1..].iter().enumerate() {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells.len(), header.len(), "row {i}: {row}");
+        let t: f64 = cells[0].parse().unwrap_or_else(|e| panic!("row {i}: {e}"));
+        assert!((t - i as f64 * 1e-3).abs() < 1e-9, "row {i}: t_s = {t}");
+    }
+
+    // summary.json: the documented keys, with values that fit a quiet stand.
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out_dir.join("summary.json")).expect("summary.json written"),
+    )
+    .expect("summary.json is JSON");
+    for key in [
+        "outcome",
+        "min_clearance_m",
+        "mode_switches",
+        "steps_taken",
+        "max_rho_input",
+        "velocity_tracking",
+        "solve",
+    ] {
+        assert!(
+            summary.get(key).is_some(),
+            "summary lacks `{key}`: {summary}"
+        );
+    }
+    for key in ["median_us", "p95_us", "max_us", "failures"] {
+        assert!(
+            summary["solve"].get(key).is_some(),
+            "summary.solve lacks `{key}`: {}",
+            summary["solve"]
+        );
+    }
+    assert_eq!(summary["outcome"], "S1_stance_avoid", "{summary}");
+    assert_eq!(summary["steps_taken"], 0, "{summary}");
+    assert_eq!(summary["mode_switches"].as_array().map(Vec::len), Some(0));
+    assert_eq!(summary["solve"]["failures"], 0, "{}", summary["solve"]);
+    let clearance = summary["min_clearance_m"].as_f64().expect("a clearance");
+    assert!((clearance - 2.7).abs() < 0.05, "min clearance {clearance}");
+    let (median, p95, max) = (
+        summary["solve"]["median_us"].as_f64().unwrap(),
+        summary["solve"]["p95_us"].as_f64().unwrap(),
+        summary["solve"]["max_us"].as_f64().unwrap(),
+    );
+    assert!(
+        0.0 < median && median <= p95 && p95 <= max,
+        "{}",
+        summary["solve"]
+    );
+
+    // The three plots are PNG files, and stdout says where everything went.
+    for png in ["top_down.png", "rho_input.png", "velocity.png"] {
+        let path = out_dir.join(png);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(bytes.starts_with(PNG_MAGIC), "{png} is not a PNG");
+        assert!(bytes.len() > 1000, "{png}: only {} bytes", bytes.len());
+        assert!(stdout.contains(&path.display().to_string()), "{stdout}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn no_plots_writes_log_and_summary_only() {
+    let dir = temp_dir("no_plots");
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO.replace("duration_s = 2.0", "duration_s = 0.5"),
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+        "--no-plots".as_ref(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let csv = std::fs::read_to_string(out_dir.join("log.csv")).expect("log.csv");
+    assert_eq!(csv.lines().count(), 1 + 500);
+    assert!(out_dir.join("summary.json").is_file());
+    let pngs: Vec<_> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+        .collect();
+    assert!(pngs.is_empty(), "--no-plots wrote {pngs:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A malformed scenario: exit code 2, a `file:line:col: message` on stderr, nothing written.
+#[test]
+fn malformed_scenario_exits_2_with_a_located_message() {
+    let dir = temp_dir("malformed");
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("fixtures/bad_scenarios/danger_below_radius.toml");
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        fixture.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = text(&out.stderr);
+    let loc = format!(
+        "{}:16:17: danger_radius is smaller than radius",
+        fixture.display()
+    );
+    assert!(stderr.contains(&loc), "want `{loc}` in:\n{stderr}");
+    assert!(
+        stderr.contains("danger_radius >= radius"),
+        "help missing:\n{stderr}"
+    );
+    assert!(!out_dir.exists(), "outputs written for a rejected scenario");
+
+    // A TOML syntax error, through a relative path as a user would type it.
+    let out = Command::new(binary())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["run", "fixtures/bad_scenarios/syntax_error.toml", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("fixtures/bad_scenarios/syntax_error.toml:3:17: invalid float"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn missing_scenario_file_names_the_path() {
+    let dir = temp_dir("missing");
+    let missing = dir.join("does_not_exist.toml");
+    let out = run(&[
+        "run".as_ref(),
+        missing.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+    ]);
+    assert_no_panic(&out);
+    assert!(
+        out.status.code().is_some_and(|c| c != 0),
+        "{}",
+        describe(&out)
+    );
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains(&missing.display().to_string()) && stderr.contains("cannot read"),
+        "{stderr}"
+    );
+    assert!(!dir.join("out").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `backend = "mujoco"` parses but is not wired to the CLI yet: a clear error, not a panic.
+#[test]
+fn mujoco_backend_is_a_clear_error() {
+    let dir = temp_dir("mujoco");
+    let scenario = dir.join("mujoco.toml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO.replace("backend = \"lipm\"", "backend = \"mujoco\""),
+    )
+    .unwrap();
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert!(
+        out.status.code().is_some_and(|c| c != 0),
+        "{}",
+        describe(&out)
+    );
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("mujoco") && stderr.contains(&scenario.display().to_string()),
+        "the message must name the backend and the file:\n{stderr}"
+    );
+    assert!(!dir.join("out").join("log.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Command-line mistakes are clap's usage errors (exit 2), not panics.
+#[test]
+fn usage_errors_exit_2() {
+    for args in [
+        &[][..],
+        &["run"][..],
+        &["run", "x.toml"][..],
+        &["fly", "x.toml", "--out", "o"][..],
+    ] {
+        let out = Command::new(binary()).args(args).output().unwrap();
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
+        assert!(!out.stderr.is_empty(), "{args:?}: no message");
+    }
+}
