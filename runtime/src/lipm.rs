@@ -30,10 +30,10 @@ impl LipmPlant {
     /// `p(t) = u + (p0 - u) cosh(wt) + v0/w sinh(wt)`, `v(t) = (p0 - u) w sinh(wt) + v0 cosh(wt)`.
     pub fn step(&mut self, u: [f64; 2], dt: f64) {
         let (c, s) = ((self.omega * dt).cosh(), (self.omega * dt).sinh());
-        for axis in 0..2 {
+        for (axis, &ua) in u.iter().enumerate() {
             let (p, v) = (self.x[2 * axis], self.x[2 * axis + 1]);
-            let e = p - u[axis];
-            self.x[2 * axis] = u[axis] + e * c + v / self.omega * s;
+            let e = p - ua;
+            self.x[2 * axis] = ua + e * c + v / self.omega * s;
             self.x[2 * axis + 1] = e * self.omega * s + v * c;
         }
     }

@@ -7,6 +7,9 @@
 //! earlier for larger W_avoid; a high threshold lets the standing MPC overreach (F2); a low
 //! avoidance weight never triggers stepping.
 
+// The grid is indexed (theta, W) throughout; index loops read as the table does.
+#![allow(clippy::needless_range_loop)]
+
 use runtime::scenario::Scenario;
 use runtime::summary::{Outcome, Summary};
 use std::path::Path;

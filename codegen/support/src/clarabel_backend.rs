@@ -226,12 +226,12 @@ impl ClarabelQp {
         let scale = z.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut names: Vec<&'static str> = Vec::new();
         for (row, v) in z.iter().enumerate() {
-            if scale > 0.0 && v.abs() > 1e-6 * scale {
-                if let Some(name) = self.structure.spec_constraint_of_row(row) {
-                    if !names.contains(&name) {
-                        names.push(name);
-                    }
-                }
+            if scale > 0.0
+                && v.abs() > 1e-6 * scale
+                && let Some(name) = self.structure.spec_constraint_of_row(row)
+                && !names.contains(&name)
+            {
+                names.push(name);
             }
         }
         names

@@ -136,8 +136,8 @@ impl QpValues {
     /// Dense `P` (full symmetric), for tests and diagnostics only.
     pub fn dense_p(&self, s: &QpStructure) -> Vec<Vec<f64>> {
         let mut d = vec![vec![0.0; s.n]; s.n];
-        for c in 0..s.n {
-            for k in s.p_colptr[c]..s.p_colptr[c + 1] {
+        for (c, col) in s.p_colptr.windows(2).enumerate() {
+            for k in col[0]..col[1] {
                 let r = s.p_rowval[k];
                 d[r][c] = self.p[k];
                 d[c][r] = self.p[k];
@@ -149,8 +149,8 @@ impl QpValues {
     /// Dense `A`, for tests and diagnostics only.
     pub fn dense_a(&self, s: &QpStructure) -> Vec<Vec<f64>> {
         let mut d = vec![vec![0.0; s.n]; s.m];
-        for c in 0..s.n {
-            for k in s.a_colptr[c]..s.a_colptr[c + 1] {
+        for (c, col) in s.a_colptr.windows(2).enumerate() {
+            for k in col[0]..col[1] {
                 d[s.a_rowval[k]][c] = self.a[k];
             }
         }
