@@ -11,6 +11,7 @@ pub mod mpc;
 pub mod poly;
 pub mod qp;
 pub mod spec;
+pub mod symbolic;
 
 use sha2::{Digest, Sha256};
 use spec::{MpcSpec, Source, SpecErrors, Variant};

@@ -1,86 +1,21 @@
 //! End-to-end checks of the `cassie-avoid` binary: a short run writes its log, summary and
 //! plots; bad input gives a located message and a non-zero exit code, never a panic.
 //!
-//! Finding the binary: `env!("CARGO_BIN_EXE_cassie-avoid")` exists only inside the `runtime`
-//! package, and `cargo test -p cassie-tests` / `cargo nextest run -p cassie-tests` build
-//! `runtime` as a library only (cargo builds a package's binaries for *its own* integration
-//! tests, not for dependents; artifact dependencies that would change this are unstable). So the
-//! binary may be missing or stale when these tests run. The first test to need it runs
-//! `cargo build -p runtime --bin cassie-avoid` once per test process (a no-op when it is fresh)
-//! with the profile and target directory of this test executable, which lives in
-//! `<target>/<profile-dir>/deps/` (the binary goes to `<target>/<profile-dir>/`). Neither
-//! `cargo test` nor nextest holds the build-directory lock while tests run, so this does not
-//! deadlock; it waits if another build holds the lock. `CASSIE_AVOID_BIN` overrides the path
-//! (for a binary built elsewhere), and then nothing is built.
+//! Cargo builds the binary for this package's integration tests with the same features and
+//! profile as the tests, and names it in `CARGO_BIN_EXE_cassie-avoid`.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-use std::sync::OnceLock;
 
 fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .parent()
-        .expect("tests/ lives one level below the workspace root")
+        .expect("runtime/ lives one level below the workspace root")
         .to_path_buf()
 }
 
-/// `cargo build` arguments selecting the profile whose output directory is `dir_name`.
-fn profile_args(dir_name: &str) -> Vec<String> {
-    match dir_name {
-        // `dev` and `test` both build into `debug/`.
-        "debug" => vec![],
-        "release" => vec!["--release".into()],
-        other => vec!["--profile".into(), other.into()],
-    }
-}
-
-fn build_binary() -> PathBuf {
-    if let Some(p) = std::env::var_os("CASSIE_AVOID_BIN") {
-        let p = PathBuf::from(p);
-        assert!(
-            p.is_file(),
-            "CASSIE_AVOID_BIN={} is not a file",
-            p.display()
-        );
-        return p;
-    }
-    let exe = std::env::current_exe().expect("path of the test executable");
-    let deps = exe.parent().expect("test executable has a parent dir");
-    let profile_dir = deps
-        .parent()
-        .expect("test executable lives in <target>/<profile>/deps/");
-    let target_dir = profile_dir
-        .parent()
-        .expect("<target>/<profile>/ has a parent");
-    let profile = profile_dir
-        .file_name()
-        .and_then(|n| n.to_str())
-        .expect("profile dir name");
-    let out = Command::new(env!("CARGO"))
-        .current_dir(workspace_root())
-        .args(["build", "--quiet", "-p", "runtime", "--bin", "cassie-avoid"])
-        .args(profile_args(profile))
-        .arg("--target-dir")
-        .arg(target_dir)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run {}: {e}", env!("CARGO")));
-    assert!(
-        out.status.success(),
-        "`cargo build -p runtime --bin cassie-avoid` (profile dir `{profile}`) failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let bin = profile_dir.join(format!("cassie-avoid{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        bin.is_file(),
-        "cassie-avoid not found at {} after building it (set CASSIE_AVOID_BIN to override)",
-        bin.display()
-    );
-    bin
-}
-
 fn binary() -> &'static Path {
-    static BIN: OnceLock<PathBuf> = OnceLock::new();
-    BIN.get_or_init(build_binary)
+    Path::new(env!("CARGO_BIN_EXE_cassie-avoid"))
 }
 
 /// A fresh, empty directory for one test (removed first if a previous run left it).
@@ -269,8 +204,7 @@ fn no_plots_writes_log_and_summary_only() {
 #[test]
 fn malformed_scenario_exits_2_with_a_located_message() {
     let dir = temp_dir("malformed");
-    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("fixtures/bad_scenarios/danger_below_radius.toml");
+    let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
     let out_dir = dir.join("out");
     let out = run(&[
         "run".as_ref(),
@@ -294,7 +228,7 @@ fn malformed_scenario_exits_2_with_a_located_message() {
 
     // A TOML syntax error, through a relative path as a user would type it.
     let out = Command::new(binary())
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(workspace_root().join("tests"))
         .args(["run", "fixtures/bad_scenarios/syntax_error.toml", "--out"])
         .arg(&out_dir)
         .output()
