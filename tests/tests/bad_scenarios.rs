@@ -8,30 +8,21 @@
 //! key missing from the top level (the TOML layer reports the root table there).
 //! `step_w_cross_not_tunable.toml` parses; it is rejected later, by `Planner::new`.
 
+mod common;
+
 use cassie_support::diag::{LocatedErrors, SourceFile};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+use common::{Case, Fixtures, case, root};
 use runtime::planner::{Planner, PlannerError};
 use runtime::scenario::Scenario;
-use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::{Path, PathBuf};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn fixture_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/bad_scenarios")
-}
+const FIXTURES: Fixtures = Fixtures::new("bad_scenarios", CASES, OTHER_FIXTURES);
 
 fn fixture(name: &str) -> SourceFile {
-    let path = fixture_dir().join(format!("{name}.toml"));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()));
-    SourceFile {
-        name: format!("{name}.toml"),
-        text,
-    }
+    FIXTURES.load(name)
+}
+
+fn parse_no_panic(src: &SourceFile) -> Result<Scenario, LocatedErrors> {
+    common::parse_no_panic("Scenario::parse", src, |src| Scenario::parse(src.clone()))
 }
 
 /// `specs/scenarios/*.toml`, sorted, as (workspace-relative name, text).
@@ -58,34 +49,7 @@ fn real_scenarios() -> Vec<SourceFile> {
 const COM0: [f64; 2] = [0.0, 0.0];
 const FEET: [[f64; 2]; 2] = [[0.0, 0.135], [0.0, -0.135]];
 
-/// One malformed scenario and the first error it must produce.
-struct Case {
-    fixture: &'static str,
-    line: usize,
-    column: usize,
-    /// Substring of the message.
-    message: &'static str,
-    /// Substring of `expected` (the help line); `None` where the message itself says what is
-    /// allowed (errors from the TOML/serde layer carry no separate help).
-    expected: Option<&'static str>,
-}
-
-const fn case(
-    fixture: &'static str,
-    line: usize,
-    column: usize,
-    message: &'static str,
-    expected: Option<&'static str>,
-) -> Case {
-    Case {
-        fixture,
-        line,
-        column,
-        message,
-        expected,
-    }
-}
-
+/// Malformed scenarios and the first error each must produce.
 const CASES: &[Case] = &[
     // Unknown keys: the serde layer names the key and lists the allowed ones, at the key.
     case(
@@ -280,65 +244,14 @@ const CASES: &[Case] = &[
 /// Fixtures not in `CASES` (checked by their own tests).
 const OTHER_FIXTURES: &[&str] = &["step_w_cross_not_tunable"];
 
-fn parse_no_panic(src: &SourceFile) -> Result<Scenario, LocatedErrors> {
-    let src = src.clone();
-    let name = src.name.clone();
-    catch_unwind(AssertUnwindSafe(move || Scenario::parse(src)))
-        .unwrap_or_else(|_| panic!("Scenario::parse panicked on {name}"))
-}
-
 #[test]
 fn every_fixture_is_covered() {
-    let mut on_disk: Vec<String> = std::fs::read_dir(fixture_dir())
-        .expect("fixture dir")
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".toml"))
-        .map(|n| n.trim_end_matches(".toml").to_string())
-        .collect();
-    on_disk.sort();
-    let mut listed: Vec<String> = CASES
-        .iter()
-        .map(|c| c.fixture.to_string())
-        .chain(OTHER_FIXTURES.iter().map(|s| s.to_string()))
-        .collect();
-    listed.sort();
-    assert_eq!(on_disk, listed, "fixtures on disk vs. cases in this test");
-    assert!(CASES.len() >= 16);
+    FIXTURES.assert_every_fixture_is_covered(16);
 }
 
 #[test]
 fn bad_scenarios_report_located_actionable_errors() {
-    let mut failures = Vec::new();
-    for c in CASES {
-        let src = fixture(c.fixture);
-        let errs = match parse_no_panic(&src) {
-            Ok(_) => {
-                failures.push(format!("{}: parsed OK, expected an error", c.fixture));
-                continue;
-            }
-            Err(e) => e,
-        };
-        let Some(first) = errs.errors.first() else {
-            failures.push(format!("{}: Err with no errors", c.fixture));
-            continue;
-        };
-        let shown = first.to_string();
-        let loc = format!("{}.toml:{}:{}: ", c.fixture, c.line, c.column);
-        let ok_loc = shown.starts_with(&loc)
-            && (first.line, first.column) == (c.line, c.column)
-            && first.file == format!("{}.toml", c.fixture);
-        let ok_msg = first.message.contains(c.message) && shown.contains(c.message);
-        let ok_help = match c.expected {
-            None => true,
-            Some(x) => first.expected.as_deref().is_some_and(|e| e.contains(x)),
-        };
-        if !(ok_loc && ok_msg && ok_help) {
-            failures.push(format!(
-                "{}: got `{shown}` (expected: {:?}); want `{loc}...{}...` with help containing {:?}",
-                c.fixture, first.expected, c.message, c.expected
-            ));
-        }
+    FIXTURES.assert_located_actionable_errors(parse_no_panic, |c, errs, failures| {
         // Each fixture has exactly one defect, so exactly one error (no follow-on noise such
         // as "`schedule` needs kind = velocity" after an unknown kind).
         if errs.errors.len() != 1 {
@@ -348,32 +261,25 @@ fn bad_scenarios_report_located_actionable_errors() {
                 errs.errors.len()
             ));
         }
-        // The aggregate message lists every error with its location; the miette rendering
-        // (which slices the source by span) works.
-        assert!(
-            errs.to_string().contains(&shown),
-            "{}: LocatedErrors display lacks the first error",
-            c.fixture
-        );
-        let rendered = cassie_codegen::render(&errs);
+        // The miette rendering (which slices the source by span) works.
+        let rendered = cassie_codegen::render(errs);
         assert!(
             rendered.contains(c.message.split('`').next().unwrap_or("")),
             "{}: rendering lacks the message:\n{rendered}",
             c.fixture
         );
-    }
-    assert!(failures.is_empty(), "\n{}", failures.join("\n"));
+    });
 }
 
 /// `Scenario::load` names the file as given (the CLI passes the user's path through).
 #[test]
 fn load_names_the_path_and_reports_unreadable_files() {
-    let path = fixture_dir().join("unknown_backend.toml");
+    let path = FIXTURES.dir().join("unknown_backend.toml");
     let err = Scenario::load(&path).expect_err("bad backend");
     let want = format!("{}:4:11: unknown backend `gazebo`", path.display());
     assert!(err.errors[0].to_string().starts_with(&want), "{err}");
 
-    let missing = fixture_dir().join("no_such_scenario.toml");
+    let missing = FIXTURES.dir().join("no_such_scenario.toml");
     let err = Scenario::load(&missing).expect_err("missing file");
     let shown = err.errors[0].to_string();
     assert!(
@@ -495,48 +401,9 @@ fn real_scenarios_parse_and_build_a_planner() {
     }
 }
 
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "<non-string panic>".into())
-}
-
-/// Tokens spliced into scenarios by the mutation test: TOML punctuation, extreme and non-finite
-/// numbers, multi-byte characters (span/column arithmetic), and valid-looking keys and tables.
-const TOKENS: &[&str] = &[
-    "0",
-    "-1",
-    "1e308",
-    "1e309",
-    "-0.0",
-    "nan",
-    "inf",
-    "-inf",
-    "99999999999999999999",
-    "9223372036854775807",
-    "-9223372036854775808",
-    "0.0000001",
-    "\"",
-    "'",
-    "[",
-    "]",
-    "{",
-    "}",
-    "=",
-    ",",
-    ".",
-    "\n",
-    "#",
-    "\t",
-    "é",
-    "€",
-    "🦀",
-    "\u{0}",
-    "\r\n",
-    "[[",
-    "]]",
-    "true",
+/// Tokens spliced into scenarios by the mutation test after `common::tokens`' (TOML punctuation,
+/// extreme and non-finite numbers, multi-byte characters): valid-looking values, keys and tables.
+const SCENARIO_TOKENS: &[&str] = &[
     "\"lipm\"",
     "\"mujoco\"",
     "\"hold\"",
@@ -561,84 +428,17 @@ const TOKENS: &[&str] = &[
     "[planner]\nswitch_hold_solves = 9223372036854775807\n",
 ];
 
-fn char_boundary(s: &str, mut i: usize) -> usize {
-    i = i.min(s.len());
-    while !s.is_char_boundary(i) {
-        i -= 1;
-    }
-    i
-}
-
-fn mutate(text: &str, rng: &mut ChaCha8Rng) -> String {
-    let mut s = text.to_string();
-    for _ in 0..rng.random_range(1..=3) {
-        let len = s.len();
-        let at = char_boundary(&s, rng.random_range(0..=len));
-        match rng.random_range(0..8) {
-            0 => s.truncate(at),
-            1 => {
-                let end = char_boundary(&s, at + rng.random_range(1..24));
-                s.replace_range(at..end, "");
-            }
-            2 | 3 => {
-                let t = TOKENS[rng.random_range(0..TOKENS.len())];
-                s.insert_str(at, t);
-            }
-            4 => {
-                // Replace one character by a token.
-                let end = if at < s.len() {
-                    at + s[at..].chars().next().map_or(0, char::len_utf8)
-                } else {
-                    at
-                };
-                let t = TOKENS[rng.random_range(0..TOKENS.len())];
-                s.replace_range(at..end, t);
-            }
-            5 => {
-                // Duplicate or drop a line.
-                let lines: Vec<&str> = s.split('\n').collect();
-                let i = rng.random_range(0..lines.len());
-                let mut out: Vec<&str> = lines.clone();
-                if rng.random_bool(0.5) {
-                    out.insert(i, lines[i]);
-                } else {
-                    out.remove(i);
-                }
-                s = out.join("\n");
-            }
-            6 => {
-                // Raw byte flip, made valid UTF-8 again the way a lossy reader would.
-                let mut b = s.clone().into_bytes();
-                if !b.is_empty() {
-                    let i = rng.random_range(0..b.len());
-                    b[i] ^= 1 << rng.random_range(0..8);
-                }
-                s = String::from_utf8_lossy(&b).into_owned();
-            }
-            _ => {
-                // Replace the next number with an extreme one.
-                if let Some(off) = s[at..].find(|c: char| c.is_ascii_digit()) {
-                    let start = at + off;
-                    let end = s[start..]
-                        .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e'))
-                        .map_or(s.len(), |e| start + e);
-                    let t = [
-                        "0",
-                        "-3",
-                        "1e-9",
-                        "1e300",
-                        "4294967296",
-                        "nan",
-                        "0.3333",
-                        "3600",
-                    ][rng.random_range(0..8)];
-                    s.replace_range(start..end, t);
-                }
-            }
-        }
-    }
-    s
-}
+/// Replacements for a number in the mutation test.
+const EXTREMES: &[&str] = &[
+    "0",
+    "-3",
+    "1e-9",
+    "1e300",
+    "4294967296",
+    "nan",
+    "0.3333",
+    "3600",
+];
 
 /// 200 seeded mutations of every fixture and of every real scenario: parsing, displaying and
 /// rendering the errors (which slices the source by span) must never panic; a mutant that parses
@@ -648,65 +448,44 @@ fn parser_never_panics_on_mutated_scenarios() {
     let mut seeds: Vec<SourceFile> = CASES.iter().map(|c| fixture(c.fixture)).collect();
     seeds.extend(OTHER_FIXTURES.iter().map(|f| fixture(f)));
     seeds.extend(real_scenarios());
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5ce_a210);
-    let mut panics: Vec<String> = Vec::new();
-    let (mut n_ok, mut n_err, mut n_planner_err) = (0, 0, 0);
-    for seed in &seeds {
-        for i in 0..200 {
-            let src = SourceFile {
-                name: format!("{}#{i}", seed.name),
-                text: mutate(&seed.text, &mut rng),
-            };
-            let r = catch_unwind(AssertUnwindSafe(|| match Scenario::parse(src.clone()) {
-                Ok(sc) => {
-                    assert!(sc.duration_s.is_finite() && sc.duration_s > 0.0);
-                    assert!(sc.theta_lb <= sc.theta_ub);
-                    match Planner::new(&sc, COM0, FEET) {
-                        Ok(_) => (true, false),
-                        Err(e) => {
-                            let _ = cassie_codegen::render(&e);
-                            (true, true)
-                        }
+    // `.` (dotted keys) is spliced in as punctuation too.
+    let tokens = common::tokens(&["."], SCENARIO_TOKENS);
+    let outcomes = common::assert_mutants_never_panic(
+        "scenarios",
+        &seeds,
+        0x5ce_a210,
+        &tokens,
+        EXTREMES,
+        |src| match Scenario::parse(src.clone()) {
+            Ok(sc) => {
+                assert!(sc.duration_s.is_finite() && sc.duration_s > 0.0);
+                assert!(sc.theta_lb <= sc.theta_ub);
+                match Planner::new(&sc, COM0, FEET) {
+                    Ok(_) => (true, false),
+                    Err(e) => {
+                        let _ = cassie_codegen::render(&e);
+                        (true, true)
                     }
                 }
-                Err(e) => {
-                    let _ = e.to_string();
-                    assert!(!e.errors.is_empty());
-                    for x in &e.errors {
-                        assert!(x.line >= 1 && x.column >= 1);
-                        assert_eq!(x.file, src.name);
-                    }
-                    let _ = cassie_codegen::render(&e);
-                    (false, false)
-                }
-            }));
-            match r {
-                Ok((true, planner_err)) => {
-                    n_ok += 1;
-                    n_planner_err += usize::from(planner_err);
-                }
-                Ok((false, _)) => n_err += 1,
-                Err(p) => panics.push(format!(
-                    "{}: {} -- input:\n{}\n",
-                    src.name,
-                    panic_message(&*p),
-                    src.text
-                )),
             }
-        }
-    }
-    assert!(
-        panics.is_empty(),
-        "{} of {} mutated scenarios panicked; first:\n{}",
-        panics.len(),
-        n_ok + n_err + panics.len(),
-        panics
-            .iter()
-            .take(2)
-            .cloned()
-            .collect::<Vec<_>>()
-            .join("\n")
+            Err(e) => {
+                let _ = e.to_string();
+                assert!(!e.errors.is_empty());
+                for x in &e.errors {
+                    assert!(x.line >= 1 && x.column >= 1);
+                    assert_eq!(x.file, src.name);
+                }
+                let _ = cassie_codegen::render(&e);
+                (false, false)
+            }
+        },
     );
+    let n_ok = outcomes.iter().filter(|&&(parsed, _)| parsed).count();
+    let n_err = outcomes.len() - n_ok;
+    let n_planner_err = outcomes
+        .iter()
+        .filter(|&&(_, planner_err)| planner_err)
+        .count();
     // The mutations must exercise both outcomes (otherwise the test tests nothing).
     assert!(n_err > 2000, "only {n_err} mutated scenarios were rejected");
     assert!(n_ok > 50, "only {n_ok} mutated scenarios parsed");

@@ -6,28 +6,20 @@
 //! locations) with one line replaced; line 1, a comment, names the defect. The expected line and
 //! column are those of the offending key or value.
 
-use cassie_codegen::spec::{MpcSpec, Source, check_spec_set, parse_mpc_spec};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
+mod common;
+
+use cassie_codegen::spec::{MpcSpec, Source, SpecErrors, check_spec_set, parse_mpc_spec};
+use common::{Case, Fixtures, case, panic_message, root};
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::path::{Path, PathBuf};
 
-fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn fixture_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/bad_specs")
-}
+const FIXTURES: Fixtures = Fixtures::new("bad_specs", CASES, OTHER_FIXTURES);
 
 fn fixture(name: &str) -> Source {
-    let path = fixture_dir().join(format!("{name}.toml"));
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("cannot read fixture {}: {e}", path.display()));
-    Source {
-        name: format!("{name}.toml"),
-        text,
-    }
+    FIXTURES.load(name)
+}
+
+fn parse_no_panic(src: &Source) -> Result<MpcSpec, SpecErrors> {
+    common::parse_no_panic("parse_mpc_spec", src, parse_mpc_spec)
 }
 
 fn real_spec(file: &str) -> Source {
@@ -36,34 +28,7 @@ fn real_spec(file: &str) -> Source {
     Source { name: rel, text }
 }
 
-/// One malformed spec and the first error it must produce.
-struct Case {
-    fixture: &'static str,
-    line: usize,
-    column: usize,
-    /// Substring of the message.
-    message: &'static str,
-    /// Substring of `expected` (the help line); `None` where the message itself says what is
-    /// allowed (errors from the TOML/serde layer carry no separate help).
-    expected: Option<&'static str>,
-}
-
-const fn case(
-    fixture: &'static str,
-    line: usize,
-    column: usize,
-    message: &'static str,
-    expected: Option<&'static str>,
-) -> Case {
-    Case {
-        fixture,
-        line,
-        column,
-        message,
-        expected,
-    }
-}
-
+/// Malformed specs and the first error each must produce.
 const CASES: &[Case] = &[
     // Unknown keys: the serde layer lists the allowed keys in the message.
     case(
@@ -223,72 +188,14 @@ const CASES: &[Case] = &[
 /// Fixtures not in `CASES` (checked by their own tests).
 const OTHER_FIXTURES: &[&str] = &["tiny_dt"];
 
-fn parse_no_panic(src: &Source) -> Result<MpcSpec, cassie_codegen::spec::SpecErrors> {
-    catch_unwind(AssertUnwindSafe(|| parse_mpc_spec(src)))
-        .unwrap_or_else(|_| panic!("parse_mpc_spec panicked on {}", src.name))
-}
-
 #[test]
 fn every_fixture_is_covered() {
-    let mut on_disk: Vec<String> = std::fs::read_dir(fixture_dir())
-        .expect("fixture dir")
-        .filter_map(|e| e.ok())
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.ends_with(".toml"))
-        .map(|n| n.trim_end_matches(".toml").to_string())
-        .collect();
-    on_disk.sort();
-    let mut listed: Vec<String> = CASES
-        .iter()
-        .map(|c| c.fixture.to_string())
-        .chain(OTHER_FIXTURES.iter().map(|s| s.to_string()))
-        .collect();
-    listed.sort();
-    assert_eq!(on_disk, listed, "fixtures on disk vs. cases in this test");
-    assert!(CASES.len() >= 14);
+    FIXTURES.assert_every_fixture_is_covered(14);
 }
 
 #[test]
 fn bad_specs_report_located_actionable_errors() {
-    let mut failures = Vec::new();
-    for c in CASES {
-        let src = fixture(c.fixture);
-        let errs = match parse_no_panic(&src) {
-            Ok(_) => {
-                failures.push(format!("{}: parsed OK, expected an error", c.fixture));
-                continue;
-            }
-            Err(e) => e,
-        };
-        let Some(first) = errs.errors.first() else {
-            failures.push(format!("{}: Err with no errors", c.fixture));
-            continue;
-        };
-        let shown = first.to_string();
-        let loc = format!("{}.toml:{}:{}: ", c.fixture, c.line, c.column);
-        let ok_loc = shown.starts_with(&loc)
-            && (first.line, first.column) == (c.line, c.column)
-            && first.file == format!("{}.toml", c.fixture);
-        let ok_msg = first.message.contains(c.message) && shown.contains(c.message);
-        let ok_help = match c.expected {
-            None => true,
-            Some(x) => first.expected.as_deref().is_some_and(|e| e.contains(x)),
-        };
-        if !(ok_loc && ok_msg && ok_help) {
-            failures.push(format!(
-                "{}: got `{shown}` (expected: {:?}); want `{loc}...{}...` with help containing {:?}",
-                c.fixture, first.expected, c.message, c.expected
-            ));
-        }
-        // The aggregate message lists every error, each with its location.
-        let all = errs.to_string();
-        assert!(
-            all.contains(&shown),
-            "{}: SpecErrors display lacks the first error",
-            c.fixture
-        );
-    }
-    assert!(failures.is_empty(), "\n{}", failures.join("\n"));
+    FIXTURES.assert_located_actionable_errors(parse_no_panic, |_, _, _| {});
 }
 
 /// `dt_s = 1e-300` is inside the allowed range (0, 1], so validation goes on to compute
@@ -333,47 +240,9 @@ fn huge_step_ratio_is_an_error_not_a_panic() {
     );
 }
 
-fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
-    p.downcast_ref::<&str>()
-        .map(|s| s.to_string())
-        .or_else(|| p.downcast_ref::<String>().cloned())
-        .unwrap_or_else(|| "<non-string panic>".into())
-}
-
-/// Tokens spliced into specs by the mutation test: TOML punctuation, extreme and non-finite
-/// numbers, multi-byte characters (span/column arithmetic), and valid-looking keys.
-const TOKENS: &[&str] = &[
-    "0",
-    "-1",
-    "1e308",
-    "1e309",
-    "-0.0",
-    "nan",
-    "inf",
-    "-inf",
-    "99999999999999999999",
-    "9223372036854775807",
-    "-9223372036854775808",
-    "0.0000001",
-    "\"",
-    "'",
-    "[",
-    "]",
-    "{",
-    "}",
-    "=",
-    ",",
-    "\n",
-    "#",
-    "\t",
-    "é",
-    "€",
-    "🦀",
-    "\u{0}",
-    "\r\n",
-    "[[",
-    "]]",
-    "true",
+/// Tokens spliced into specs by the mutation test after `common::tokens`' (TOML punctuation,
+/// extreme and non-finite numbers, multi-byte characters): valid-looking values and keys.
+const SPEC_TOKENS: &[&str] = &[
     "\"left\"",
     "\"right\"",
     "\"step\"",
@@ -390,77 +259,8 @@ const TOKENS: &[&str] = &[
     "cross_step = { min_width_m = 0.1 }\n",
 ];
 
-fn char_boundary(s: &str, mut i: usize) -> usize {
-    i = i.min(s.len());
-    while !s.is_char_boundary(i) {
-        i -= 1;
-    }
-    i
-}
-
-fn mutate(text: &str, rng: &mut ChaCha8Rng) -> String {
-    let mut s = text.to_string();
-    for _ in 0..rng.random_range(1..=3) {
-        let len = s.len();
-        let at = char_boundary(&s, rng.random_range(0..=len));
-        match rng.random_range(0..8) {
-            0 => s.truncate(at),
-            1 => {
-                let end = char_boundary(&s, at + rng.random_range(1..24));
-                s.replace_range(at..end, "");
-            }
-            2 | 3 => {
-                let t = TOKENS[rng.random_range(0..TOKENS.len())];
-                s.insert_str(at, t);
-            }
-            4 => {
-                // Replace one character by a token.
-                let end = char_boundary(&s, at + 1);
-                let end = if end == at && at < s.len() {
-                    at + s[at..].chars().next().map_or(0, char::len_utf8)
-                } else {
-                    end
-                };
-                let t = TOKENS[rng.random_range(0..TOKENS.len())];
-                s.replace_range(at..end, t);
-            }
-            5 => {
-                // Duplicate or drop a line.
-                let lines: Vec<&str> = s.split('\n').collect();
-                let i = rng.random_range(0..lines.len());
-                let mut out: Vec<&str> = lines.clone();
-                if rng.random_bool(0.5) {
-                    out.insert(i, lines[i]);
-                } else {
-                    out.remove(i);
-                }
-                s = out.join("\n");
-            }
-            6 => {
-                // Raw byte flip, made valid UTF-8 again the way a lossy reader would.
-                let mut b = s.clone().into_bytes();
-                if !b.is_empty() {
-                    let i = rng.random_range(0..b.len());
-                    b[i] ^= 1 << rng.random_range(0..8);
-                }
-                s = String::from_utf8_lossy(&b).into_owned();
-            }
-            _ => {
-                // Replace the next number with an extreme one.
-                if let Some(off) = s[at..].find(|c: char| c.is_ascii_digit()) {
-                    let start = at + off;
-                    let end = s[start..]
-                        .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == 'e'))
-                        .map_or(s.len(), |e| start + e);
-                    let t = ["0", "-3", "1e-9", "1e300", "4294967296", "nan", "0.3333"]
-                        [rng.random_range(0..7)];
-                    s.replace_range(start..end, t);
-                }
-            }
-        }
-    }
-    s
-}
+/// Replacements for a number in the mutation test.
+const EXTREMES: &[&str] = &["0", "-3", "1e-9", "1e300", "4294967296", "nan", "0.3333"];
 
 /// 200 seeded mutations of every fixture and of both real specs: parsing (and rendering the
 /// resulting errors, which slices the source by span) must never panic.
@@ -471,18 +271,15 @@ fn parser_never_panics_on_mutated_specs() {
     let mut seeds: Vec<Source> = CASES.iter().map(|c| fixture(c.fixture)).collect();
     seeds.push(real_spec("stand.toml"));
     seeds.push(real_spec("step.toml"));
-    let mut rng = ChaCha8Rng::seed_from_u64(0x5eed_ba5e);
-    let mut panics: Vec<String> = Vec::new();
-    let mut n_ok = 0;
-    let mut n_err = 0;
-    for seed in &seeds {
-        for i in 0..200 {
-            let text = mutate(&seed.text, &mut rng);
-            let src = Source {
-                name: format!("{}#{i}", seed.name),
-                text,
-            };
-            let r = catch_unwind(AssertUnwindSafe(|| match parse_mpc_spec(&src) {
+    let tokens = common::tokens(&[], SPEC_TOKENS);
+    let outcomes = common::assert_mutants_never_panic(
+        "specs",
+        &seeds,
+        0x5eed_ba5e,
+        &tokens,
+        EXTREMES,
+        |src| {
+            match parse_mpc_spec(src) {
                 Ok(_) => true,
                 Err(e) => {
                     // Display, per-error locations and the miette rendering must hold up too.
@@ -493,31 +290,11 @@ fn parser_never_panics_on_mutated_specs() {
                     let _ = cassie_codegen::render(&e);
                     false
                 }
-            }));
-            match r {
-                Ok(true) => n_ok += 1,
-                Ok(false) => n_err += 1,
-                Err(p) => panics.push(format!(
-                    "{}: {} -- input:\n{}\n",
-                    src.name,
-                    panic_message(&*p),
-                    src.text
-                )),
             }
-        }
-    }
-    assert!(
-        panics.is_empty(),
-        "{} of {} mutated specs panicked; first:\n{}",
-        panics.len(),
-        n_ok + n_err + panics.len(),
-        panics
-            .iter()
-            .take(2)
-            .cloned()
-            .collect::<Vec<_>>()
-            .join("\n")
+        },
     );
+    let n_ok = outcomes.iter().filter(|&&parsed| parsed).count();
+    let n_err = outcomes.len() - n_ok;
     // The mutations must exercise both outcomes (otherwise the test tests nothing).
     assert!(n_err > 1000, "only {n_err} mutated specs were rejected");
     assert!(n_ok > 10, "only {n_ok} mutated specs parsed");
