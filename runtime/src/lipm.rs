@@ -40,10 +40,24 @@ impl LipmPlant {
 }
 
 /// Runs a scenario on the reduced-order plant. `progress` gets the fraction done.
-pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, PlannerError> {
+pub fn run(sc: &Scenario, progress: impl FnMut(f64)) -> Result<RunResult, PlannerError> {
+    let mut planner = start_planner(sc)?;
+    Ok(run_with(sc, &mut planner, progress))
+}
+
+/// The planner of a reduced-model run: CoM at the origin between feet at y = +-0.135 m.
+pub fn start_planner(sc: &Scenario) -> Result<Planner, PlannerError> {
+    Planner::new(
+        sc,
+        [0.0, 0.0],
+        [[0.0, STANCE_HALF_WIDTH_M], [0.0, -STANCE_HALF_WIDTH_M]],
+    )
+}
+
+/// Runs a scenario with a given planner (e.g. one recording its QPs).
+pub fn run_with(sc: &Scenario, planner: &mut Planner, mut progress: impl FnMut(f64)) -> RunResult {
     let com0 = [0.0, 0.0];
-    let feet = [[0.0, STANCE_HALF_WIDTH_M], [0.0, -STANCE_HALF_WIDTH_M]];
-    let mut planner = Planner::new(sc, com0, feet)?;
+    let feet = planner.feet;
     let omega = cassie_generated::mpc::STAND.omega2.sqrt();
     let mut plant = LipmPlant {
         omega,
@@ -176,13 +190,13 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Pl
             })
             .collect(),
     };
-    Ok(RunResult {
+    RunResult {
         log,
         events,
         switches: planner.switches.clone(),
         solves: planner.solves.clone(),
         steps_taken,
-    })
+    }
 }
 
 #[cfg(test)]

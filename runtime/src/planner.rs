@@ -36,6 +36,9 @@ pub struct MpcSolver {
     values: QpValues,
     pub input: Input,
     pub plan: Plan,
+    /// QP data of every solve, when recording (benchmarks and solver cross-checks only: it
+    /// allocates, so it is off in the control loop).
+    recorded: Option<Vec<QpValues>>,
 }
 
 impl MpcSolver {
@@ -49,6 +52,7 @@ impl MpcSolver {
             values,
             input,
             plan: MpcPlan::zeroed(),
+            recorded: None,
         })
     }
 
@@ -61,6 +65,9 @@ impl MpcSolver {
             });
         }
         (self.mpc.update)(&self.input, &mut self.values);
+        if let Some(r) = &mut self.recorded {
+            r.push(self.values.clone());
+        }
         let info = self.qp.solve(&self.values)?;
         if info.status.is_usable() {
             self.mpc.extract(self.qp.x(), &self.input, &mut self.plan);
@@ -545,6 +552,26 @@ impl Planner {
         self.stance = swing;
         self.just_touched_down = true;
         Some((swing, landed))
+    }
+
+    /// Starts recording the QP data of every solve (for benchmarks and solver cross-checks).
+    pub fn record_qps(&mut self) {
+        for s in std::iter::once(&mut self.stand).chain(self.steps.iter_mut()) {
+            s.recorded = Some(Vec::new());
+        }
+    }
+
+    /// The recorded QP data per generated instance (instances without solves omitted).
+    pub fn take_recorded(&mut self) -> Vec<(&'static Mpc, Vec<QpValues>)> {
+        std::iter::once(&mut self.stand)
+            .chain(self.steps.iter_mut())
+            .filter_map(|s| {
+                s.recorded
+                    .take()
+                    .filter(|r| !r.is_empty())
+                    .map(|r| (s.mpc, r))
+            })
+            .collect()
     }
 
     /// The standing MPC's current inputs (tests and diagnostics).
