@@ -317,6 +317,9 @@ pub fn spec_file(spec: &MpcSpec, sha256: &str) -> Result<String, String> {
 pub fn index_file(stand: &MpcSpec, step: &MpcSpec) -> Result<String, String> {
     let stand_mod = format_ident!("{}", stand.name);
     let step_mod = format_ident!("{}", step.name);
+    // issue 4: the IPM solver tables of each spec (emit_solver.rs).
+    let stand_solver = format_ident!("{}_solver", stand.name);
+    let step_solver = format_ident!("{}_solver", step.name);
     let nodes = Literal::usize_unsuffixed(stand.intervals() + 1);
     let k = Literal::usize_unsuffixed(stand.max_obstacles);
     let s = Literal::usize_unsuffixed(step.steps);
@@ -324,6 +327,8 @@ pub fn index_file(stand: &MpcSpec, step: &MpcSpec) -> Result<String, String> {
         //! Generated MPC instances and the dimensions they share.
         pub mod #stand_mod;
         pub mod #step_mod;
+        pub mod #stand_solver;
+        pub mod #step_solver;
 
         /// Nodes of the horizon (N + 1).
         pub const NODES: usize = #nodes;
@@ -346,6 +351,13 @@ pub fn index_file(stand: &MpcSpec, step: &MpcSpec) -> Result<String, String> {
             #step_mod::INSTANCES.iter().copied().find(|m| {
                 m.kind == cassie_support::mpc::VariantKind::Step { stance, phase_node }
             })
+        }
+
+        /// The interior-point solver tables generated for an instance.
+        pub fn solver_tables(mpc: &Mpc) -> Option<&'static cassie_support::KktTables> {
+            std::iter::once(&#stand_solver::KKT)
+                .chain(#step_solver::INSTANCES.iter().copied())
+                .find(|t| t.qp_name == mpc.structure.name)
         }
     })
 }

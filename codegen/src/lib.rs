@@ -7,6 +7,8 @@
 //! bytes differ; [`check`] reports stale files without writing.
 
 pub mod emit;
+pub mod emit_solver; // issue 4: IPM solver tables per instance
+pub mod kkt; // issue 4: KKT ordering + symbolic LDL' of the IPM solver
 pub mod mpc;
 pub mod poly;
 pub mod qp;
@@ -88,6 +90,12 @@ pub fn generate(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
         out.push(GeneratedFile {
             rel_path: Path::new(MPC_OUT_DIR).join(format!("{}.rs", s.name)),
             contents: emit::header(&[&s.file], &hash) + &body,
+        });
+        // issue 4: the IPM solver's KKT tables of the spec's instances, `<spec>_solver.rs`.
+        let tables = emit_solver::solver_file(s).map_err(CodegenError::Internal)?;
+        out.push(GeneratedFile {
+            rel_path: Path::new(MPC_OUT_DIR).join(format!("{}_solver.rs", s.name)),
+            contents: emit::header(&[&s.file], &hash) + &tables,
         });
     }
     let stand = specs

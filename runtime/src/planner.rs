@@ -9,12 +9,12 @@
 
 use crate::log::{Mode, Side};
 use crate::obstacles;
-use crate::scenario::{Command, Linearization, Scenario, StartMode, Target};
+use crate::scenario::{Command, Linearization, Scenario, SolverChoice, StartMode, Target};
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::diag::LocatedErrors;
 use cassie_support::mpc::{StanceSide, VariantKind};
-use cassie_support::{ClarabelQp, MpcPlan, QpValues, SolveError, SolveInfo};
+use cassie_support::{ClarabelQp, IpmSolver, MpcPlan, QpSolver, QpValues, SolveError, SolveInfo};
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
 pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
@@ -32,7 +32,7 @@ fn stance_side(s: Side) -> StanceSide {
 /// One generated MPC bound to its own Clarabel instance and preallocated data.
 pub struct MpcSolver {
     pub mpc: &'static Mpc,
-    qp: ClarabelQp,
+    qp: Box<dyn QpSolver + Send>,
     values: QpValues,
     pub input: Input,
     pub plan: Plan,
@@ -42,10 +42,25 @@ pub struct MpcSolver {
 }
 
 impl MpcSolver {
-    fn new(mpc: &'static Mpc) -> Result<Self, SolveError> {
+    fn new(mpc: &'static Mpc, solver: SolverChoice) -> Result<Self, SolveError> {
         let input = mpc.default_input();
         let values = mpc.values(&input);
-        let qp = ClarabelQp::new(&mpc.structure, &values, Limits::default())?;
+        let qp: Box<dyn QpSolver + Send> = match solver {
+            SolverChoice::Clarabel => {
+                Box::new(ClarabelQp::new(&mpc.structure, &values, Limits::default())?)
+            }
+            SolverChoice::Generated => {
+                let tables = mpc::solver_tables(mpc).ok_or_else(|| SolveError::BadStructure {
+                    qp: mpc.structure.name,
+                    reason: "no generated solver tables for this instance".into(),
+                })?;
+                Box::new(IpmSolver::with_limits(
+                    &mpc.structure,
+                    tables,
+                    Limits::default(),
+                )?)
+            }
+        };
         Ok(Self {
             mpc,
             qp,
@@ -68,9 +83,14 @@ impl MpcSolver {
         if let Some(r) = &mut self.recorded {
             r.push(self.values.clone());
         }
-        let info = self.qp.solve(&self.values)?;
+        let mut info = self.qp.solve(&self.values)?;
         if info.status.is_usable() {
-            self.mpc.extract(self.qp.x(), &self.input, &mut self.plan);
+            if self.qp.x().iter().all(|x| x.is_finite()) {
+                self.mpc.extract(self.qp.x(), &self.input, &mut self.plan);
+            } else {
+                // Whatever the solver claims, a non-finite plan is a numerical failure.
+                info.status = cassie_support::SolveStatus::NumericalError;
+            }
         }
         Ok(info)
     }
@@ -150,10 +170,10 @@ impl Planner {
     /// Builds every solver once and applies the scenario's overrides (an override of a quantity
     /// the compiled spec did not mark tunable is an error naming the spec to change).
     pub fn new(sc: &Scenario, com0: [f64; 2], feet: [[f64; 2]; 2]) -> Result<Self, PlannerError> {
-        let mut stand = MpcSolver::new(mpc::STAND)?;
+        let mut stand = MpcSolver::new(mpc::STAND, sc.solver)?;
         let mut steps = Vec::new();
         for m in mpc::step::INSTANCES.iter() {
-            steps.push(MpcSolver::new(m)?);
+            steps.push(MpcSolver::new(m, sc.solver)?);
         }
         let mut errors = Vec::new();
         for o in &sc.mpc_overrides {

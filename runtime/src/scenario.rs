@@ -61,6 +61,7 @@ struct RawObstacle {
 #[serde(deny_unknown_fields)]
 struct RawPlanner {
     linearization: Option<Spanned<String>>,
+    solver: Option<Spanned<String>>,
     switch_hold_solves: Option<Spanned<i64>>,
     return_hold_solves: Option<Spanned<i64>>,
 }
@@ -138,6 +139,15 @@ pub enum Linearization {
     CurrentCom,
 }
 
+/// Which QP solver the MPCs use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SolverChoice {
+    /// The interior-point solver specialised at generation time (default).
+    Generated,
+    /// Clarabel, the generic reference solver, with in-place data updates.
+    Clarabel,
+}
+
 /// Which MPC an override applies to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Target {
@@ -170,6 +180,7 @@ pub struct Scenario {
     pub theta_lb: f64,
     pub mpc_overrides: Vec<MpcOverride>,
     pub linearization: Linearization,
+    pub solver: SolverChoice,
     /// Consecutive monitor solves above theta_ub before stepping starts.
     pub switch_hold_solves: usize,
     /// Consecutive monitor solves below theta_lb before standing resumes (at a step boundary).
@@ -474,6 +485,7 @@ impl V<'_> {
         }
 
         let mut linearization = Linearization::PreviousPlan;
+        let mut solver = SolverChoice::Generated;
         let mut switch_hold_solves = 1;
         let mut return_hold_solves = 1;
         if let Some(p) = &raw.planner {
@@ -489,6 +501,20 @@ impl V<'_> {
                             "\"previous_plan\" or \"current_com\"",
                         );
                         Linearization::PreviousPlan
+                    }
+                };
+            }
+            if let Some(l) = &p.solver {
+                solver = match l.get_ref().as_str() {
+                    "generated" => SolverChoice::Generated,
+                    "clarabel" => SolverChoice::Clarabel,
+                    other => {
+                        self.err(
+                            l.span(),
+                            format!("unknown solver `{other}`"),
+                            "\"generated\" (default) or \"clarabel\"",
+                        );
+                        SolverChoice::Generated
                     }
                 };
             }
@@ -531,6 +557,7 @@ impl V<'_> {
             theta_lb,
             mpc_overrides,
             linearization,
+            solver,
             switch_hold_solves,
             return_hold_solves,
             source: self.src.clone(),

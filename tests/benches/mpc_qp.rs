@@ -1,12 +1,13 @@
 //! Side-by-side timing of the MPC QP solvers on the QP sequence of the mode-switch scenario
-//! (reduced model): Clarabel with in-place data updates and OSQP warm-started, each on the same
-//! instances, with medians, p95 and ratios printed in one run.
+//! (reduced model): the generated interior-point solver, Clarabel with in-place data updates
+//! and OSQP warm-started, each on the same instances, with medians, p95 and ratios printed in
+//! one run (ratios are against the generated solver).
 //!
 //! `cargo bench -p cassie-tests --bench mpc_qp` (release). Not a test: timings on shared
 //! machines are noisy; the numbers go into notes, never into assertions.
 
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::{ClarabelQp, QpStructure, QpValues};
+use cassie_support::{ClarabelQp, IpmSolver, QpStructure, QpValues};
 use osqp::{CscMatrix, Problem, Settings, Status};
 use runtime::scenario::Scenario;
 use std::borrow::Cow;
@@ -45,6 +46,26 @@ fn time_clarabel(s: &'static QpStructure, qps: &[QpValues]) -> Timing {
     for v in qps {
         let start = Instant::now();
         let info = solver.solve(v).expect("clarabel solve");
+        t.us.push(start.elapsed().as_secs_f64() * 1e6);
+        t.objective.push(info.objective);
+        t.failures += usize::from(!info.status.is_usable());
+    }
+    t
+}
+
+fn time_generated(mpc: &'static cassie_generated::mpc::Mpc, qps: &[QpValues]) -> Timing {
+    let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
+    let mut solver =
+        IpmSolver::with_limits(&mpc.structure, tables, Limits::default()).expect("ipm setup");
+    let mut t = Timing {
+        name: "generated IPM (this project)",
+        us: vec![],
+        objective: vec![],
+        failures: 0,
+    };
+    for v in qps {
+        let start = Instant::now();
+        let info = solver.solve(v).expect("ipm solve");
         t.us.push(start.elapsed().as_secs_f64() * 1e6);
         t.objective.push(info.objective);
         t.failures += usize::from(!info.status.is_usable());
@@ -178,12 +199,13 @@ fn main() {
         let qps: Vec<QpValues> = qps.into_iter().step_by(stride).collect();
         let s = &mpc.structure;
         let mut timings = vec![
+            time_generated(mpc, &qps),
             time_clarabel(s, &qps),
             time_osqp(s, &qps, 1e-5),
             time_osqp(s, &qps, 1e-6),
         ];
-        timings[1].name = "osqp 0.6 warm, eps 1e-5";
-        timings[2].name = "osqp 0.6 warm, eps 1e-6";
+        timings[2].name = "osqp 0.6 warm, eps 1e-5";
+        timings[3].name = "osqp 0.6 warm, eps 1e-6";
         report(s.name, s.n, s.m, &mut timings);
     }
 }

@@ -68,6 +68,13 @@ const OUT: [&str; 3] = [
     "generated/src/mpc/step.rs",
 ];
 
+/// The interior-point solver tables of each spec (issue 4), from the same spec as `OUT[1]`,
+/// `OUT[2]`.
+const SOLVER_OUT: [&str; 2] = [
+    "generated/src/mpc/stand_solver.rs",
+    "generated/src/mpc/step_solver.rs",
+];
+
 #[test]
 fn generating_twice_gives_identical_bytes() {
     let a = generate(&root()).expect("generate");
@@ -78,7 +85,9 @@ fn generating_twice_gives_identical_bytes() {
         .map(|f| f.rel_path.to_string_lossy().into_owned())
         .collect();
     paths.sort();
-    assert_eq!(paths, OUT, "the generated file set");
+    let mut expected: Vec<&str> = OUT.iter().chain(&SOLVER_OUT).copied().collect();
+    expected.sort();
+    assert_eq!(paths, expected, "the generated file set");
 }
 
 #[test]
@@ -120,8 +129,12 @@ fn headers_name_spec_hash_and_command_and_no_absolute_paths() {
             let rel = f.rel_path.to_string_lossy();
             let lines: Vec<&str> = f.contents.lines().take(4).collect();
             let specs: Vec<&str> = match rel.as_ref() {
-                "generated/src/mpc/stand.rs" => vec!["specs/mpc/stand.toml"],
-                "generated/src/mpc/step.rs" => vec!["specs/mpc/step.toml"],
+                "generated/src/mpc/stand.rs" | "generated/src/mpc/stand_solver.rs" => {
+                    vec!["specs/mpc/stand.toml"]
+                }
+                "generated/src/mpc/step.rs" | "generated/src/mpc/step_solver.rs" => {
+                    vec!["specs/mpc/step.toml"]
+                }
                 _ => vec!["specs/mpc/stand.toml", "specs/mpc/step.toml"],
             };
             assert_eq!(
@@ -236,7 +249,22 @@ fn editing_a_weight_changes_the_output_and_makes_it_stale() {
     // write touches nothing (files are rewritten only when their bytes change).
     let mut touched = write_changed(tmp.path(), &after).unwrap();
     touched.sort();
-    assert_eq!(touched, vec![PathBuf::from(OUT[0]), PathBuf::from(OUT[1])]);
+    // The stand solver tables carry the spec's hash in their header, so they are rewritten too
+    // (their body is the same: a weight changes no sparsity).
+    assert_eq!(
+        touched,
+        vec![
+            PathBuf::from(OUT[0]),
+            PathBuf::from(OUT[1]),
+            PathBuf::from(SOLVER_OUT[0])
+        ]
+    );
+    let body = |s: &str| s.lines().skip(3).collect::<Vec<_>>().join("\n");
+    assert_eq!(
+        body(&file(&before, SOLVER_OUT[0]).contents),
+        body(&file(&after, SOLVER_OUT[0]).contents)
+    );
+    assert_eq!(file(&before, SOLVER_OUT[1]), file(&after, SOLVER_OUT[1]));
     assert!(check(tmp.path()).unwrap().is_empty());
     assert!(write_changed(tmp.path(), &after).unwrap().is_empty());
 

@@ -120,3 +120,40 @@ fn walks_sideways_at_0_5_mps() {
     assert!((v[1] - 0.5).abs() < 0.05, "mean velocity {v:?} (10 % band)");
     assert!(v[0].abs() < 0.05, "forward drift {v:?}");
 }
+
+#[test]
+fn clarabel_is_selectable_and_reaches_the_same_behaviour() {
+    // The generated solver is the default; `[planner] solver = "clarabel"` selects the
+    // reference solver. Both solve the same QPs to 1e-8, so the closed loop must agree.
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../specs/scenarios/mode_switch.toml");
+    let text = std::fs::read_to_string(path).unwrap() + "\n[planner]\nsolver = \"clarabel\"\n";
+    let sc = Scenario::parse(cassie_support::diag::SourceFile {
+        name: "mode_switch+clarabel".into(),
+        text,
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(sc.solver, runtime::scenario::SolverChoice::Clarabel);
+    let (_, with_clarabel) = runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
+    let (_, generated) = run("mode_switch.toml");
+    assert_eq!(with_clarabel.outcome, generated.outcome);
+    assert_eq!(
+        with_clarabel.mode_switches.len(),
+        generated.mode_switches.len()
+    );
+    for (a, b) in with_clarabel
+        .mode_switches
+        .iter()
+        .zip(&generated.mode_switches)
+    {
+        // Same 5 ms MPC tick, or the next one.
+        assert!(
+            (a.t_s - b.t_s).abs() <= 0.0051,
+            "switch at {} vs {}",
+            a.t_s,
+            b.t_s
+        );
+    }
+    assert_eq!(with_clarabel.steps_taken, generated.steps_taken);
+    let dc = (with_clarabel.min_clearance_m.unwrap() - generated.min_clearance_m.unwrap()).abs();
+    assert!(dc < 1e-3, "min clearance differs by {dc} m");
+}

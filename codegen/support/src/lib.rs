@@ -7,9 +7,12 @@
 
 pub mod clarabel_backend;
 pub mod diag;
+pub mod ipm; // generated-table interior-point QP solver (issue 4)
+pub mod ldl; // fixed-pattern sparse LDL' (issue 4)
 pub mod mpc;
 pub mod qp;
 
 pub use clarabel_backend::{ClarabelQp, SolveError, SolveInfo, SolveStatus};
+pub use ipm::{IpmSolver, KktTables, QpSolver};
 pub use mpc::{GeneratedMpc, Halfspace, MpcInput, MpcLayout, MpcPlan, Tunable, Weights};
 pub use qp::{QpStructure, QpValues, RowBlock};

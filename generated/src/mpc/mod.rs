@@ -5,6 +5,8 @@
 //! Generated MPC instances and the dimensions they share.
 pub mod stand;
 pub mod step;
+pub mod stand_solver;
+pub mod step_solver;
 /// Nodes of the horizon (N + 1).
 pub const NODES: usize = 17;
 /// Obstacle capacity (half-spaces per node).
@@ -34,4 +36,10 @@ pub fn step(
                     phase_node,
                 }
         })
+}
+/// The interior-point solver tables generated for an instance.
+pub fn solver_tables(mpc: &Mpc) -> Option<&'static cassie_support::KktTables> {
+    std::iter::once(&stand_solver::KKT)
+        .chain(step_solver::INSTANCES.iter().copied())
+        .find(|t| t.qp_name == mpc.structure.name)
 }

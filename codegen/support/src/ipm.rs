@@ -1,0 +1,1458 @@
+//! A primal-dual interior-point QP solver over generation-time KKT tables.
+//!
+//! Problem (the layout of [`QpStructure`]/[`QpValues`]):
+//! `min 0.5 x'Px + q'x  s.t.  A x + s = b,  s in {0}^n_eq x R+^(m - n_eq)`.
+//!
+//! # Method
+//! Mehrotra predictor-corrector on the homogeneous self-dual embedding, the formulation of
+//! Clarabel (Goulart & Chen 2024) specialised to the zero and non-negative cones: iterates
+//! `(x, s, z, tau, kappa)`, residuals `rx = -(Px + A'z + q tau)`, `rz = Ax + s - b tau`,
+//! `r_tau = q'x + b'z + kappa + x'Px / tau`, centering `sigma = (1 - alpha_aff)^3`, step
+//! fraction 0.99. The embedding gives infeasibility certificates for free: when `kappa / tau`
+//! grows, `(x, z) / kappa` is a primal (`A'z = 0, b'z < 0`) or dual (`Px = 0, Ax + s = 0,
+//! q'x < 0`) certificate. Termination uses Clarabel's criteria on the *original* (unscaled)
+//! data: relative primal/dual residuals below `tol_feas`, and absolute or relative gap
+//! `|primal - dual objective|` below `tol_gap_*`.
+//!
+//! Before iterating, the data are equilibrated (Ruiz scaling of `[[P, A'], [A, 0]]` plus a
+//! cost scaling, Clarabel's scheme); the criteria above are evaluated in the original scaling.
+//! Without it the embedding's `tau` collapses on the MPC QPs (weights up to 5000 make the
+//! objective ~1e3 against O(1) constraints) and iterations rise from ~13 to up to 25.
+//!
+//! Every iteration factors one quasi-definite KKT matrix
+//! `K = [[P + eps I, A'], [A, -(H + eps I)]]`, `H = diag(s / z)` on inequality rows and 0 on
+//! equality rows, and solves with it three times: the constant right-hand side `[-q; b]` of the
+//! embedding, the affine (predictor) and the combined (corrector) direction. The KKT matrix's
+//! ordering, pattern and symbolic factorisation are tables ([`KktTables`]) computed at
+//! generation time by `cassie_codegen::kkt`; per solve the `P`/`A` values are scattered into the
+//! KKT value array through constant maps, per iteration only the `n + m` diagonal entries
+//! change.
+//!
+//! Iterative refinement against the unregularised matrix (up to `refine_max_iter` steps, stop
+//! rules of Clarabel) is switched on per solve when needed: the iteration starts without it (the
+//! `eps = 1e-8` regularisation perturbs the directions by ~1e-8, which the predictor-corrector
+//! absorbs: same iteration counts and accuracy on every test QP, at two thirds of the time) and,
+//! as soon as an iteration fails (no usable step, a non-finite direction, residuals growing),
+//! returns to the previous iterate and refines every solve from then on. `refine_always`
+//! restores Clarabel's policy.
+//!
+//! # Start
+//! Cold, like Clarabel: `x, z` from the KKT system with `H = I`, `s = -z`, both shifted into
+//! the cone interior. An interior-point method gains little from a warm start (the previous
+//! solution sits on the boundary, where the central path is ill-conditioned), so none is
+//! offered; the solve is deterministic in its data.
+//!
+//! The solve allocates nothing: every buffer is sized in [`IpmSolver::new`].
+
+use crate::clarabel_backend::{ClarabelQp, Limits, SolveError, SolveInfo, SolveStatus};
+use crate::ldl::{Ldl, LdlPattern};
+use crate::qp::{QpStructure, QpValues};
+use std::time::Instant;
+
+/// Generation-time tables of one QP structure: the KKT ordering and symbolic factorisation, and
+/// where the entries of `P`, `A` and the diagonal live in the KKT value array.
+///
+/// KKT indices: `0..n` are the primal variables, `n..n + m` the constraint rows. `perm[k]` is
+/// the KKT index at position `k` of the factored (permuted) matrix, `iperm` its inverse. The
+/// KKT value array is `[diagonal, in permuted order; the off-diagonal entries ldl.k_row/k_col]`:
+/// the diagonal entry of KKT index `i` is at `iperm[i]`.
+#[derive(Debug)]
+pub struct KktTables {
+    /// Name of the QP these tables were generated for (`QpStructure::name`).
+    pub qp_name: &'static str,
+    pub n: usize,
+    pub m: usize,
+    pub n_eq: usize,
+    /// [`pattern_fingerprint`] of the structure's `P` and `A` patterns.
+    pub pattern_fingerprint: u64,
+    /// Which ordering the generator chose (for reports).
+    pub ordering: &'static str,
+    pub perm: &'static [usize],
+    pub iperm: &'static [usize],
+    /// Position in the KKT value array of each stored entry of `P` (upper triangle).
+    pub p_map: &'static [usize],
+    /// Position of each stored entry of `A` (its transpose, in the upper triangle).
+    pub a_map: &'static [usize],
+    pub ldl: LdlPattern<'static>,
+}
+
+/// FNV-1a over the dimensions and patterns of a QP: tables built for another structure are
+/// rejected at solver construction.
+pub fn pattern_fingerprint(
+    n: usize,
+    m: usize,
+    n_eq: usize,
+    p_colptr: &[usize],
+    p_rowval: &[usize],
+    a_colptr: &[usize],
+    a_rowval: &[usize],
+) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    let mut eat = |v: usize| {
+        for b in (v as u64).to_le_bytes() {
+            h ^= u64::from(b);
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    };
+    for v in [n, m, n_eq] {
+        eat(v);
+    }
+    for part in [p_colptr, p_rowval, a_colptr, a_rowval] {
+        eat(part.len());
+        part.iter().for_each(|&v| eat(v));
+    }
+    h
+}
+
+impl KktTables {
+    /// Dimension of the KKT matrix.
+    pub fn n_kkt(&self) -> usize {
+        self.n + self.m
+    }
+
+    /// Checks that these tables belong to `s` and are internally consistent.
+    pub fn validate(&self, s: &QpStructure) -> Result<(), String> {
+        if (self.n, self.m, self.n_eq) != (s.n, s.m, s.n_eq) {
+            return Err(format!(
+                "KKT tables `{}` are for (n, m, n_eq) = ({}, {}, {}), the structure has \
+                 ({}, {}, {})",
+                self.qp_name, self.n, self.m, self.n_eq, s.n, s.m, s.n_eq
+            ));
+        }
+        let fp = pattern_fingerprint(
+            s.n, s.m, s.n_eq, s.p_colptr, s.p_rowval, s.a_colptr, s.a_rowval,
+        );
+        if fp != self.pattern_fingerprint {
+            return Err(format!(
+                "KKT tables `{}` were generated for another sparsity pattern (stale tables?)",
+                self.qp_name
+            ));
+        }
+        let nk = self.n_kkt();
+        let l = &self.ldl;
+        if l.n != nk {
+            return Err("LDL pattern dimension".into());
+        }
+        l.validate()?;
+        if self.perm.len() != nk || self.iperm.len() != nk {
+            return Err("permutation length".into());
+        }
+        for (k, &i) in self.perm.iter().enumerate() {
+            if i >= nk || self.iperm[i] != k {
+                return Err("perm/iperm are not inverse permutations".into());
+            }
+        }
+        for i in 0..nk {
+            let want = if i < self.n { 1 } else { -1 };
+            if l.sign[self.iperm[i]] != want {
+                return Err(format!("pivot sign of KKT index {i}"));
+            }
+        }
+        if self.p_map.len() != s.p_nnz() || self.a_map.len() != s.a_nnz() {
+            return Err("map lengths".into());
+        }
+        // Every map entry points at the entry it claims, and no two entries share a position
+        // (the diagonal of P shares the diagonal of the KKT matrix, which is not mapped).
+        let mut used = vec![false; l.nnz_k()];
+        let mut at = |pos: usize, r: usize, c: usize| -> Result<(), String> {
+            let (pr, pc) = (self.iperm[r], self.iperm[c]);
+            let want = if pr == pc {
+                Some(pr)
+            } else {
+                let key = (pr.max(pc), pr.min(pc));
+                let (mut lo, mut hi) = (0, l.k_row.len());
+                while lo < hi {
+                    let mid = (lo + hi) / 2;
+                    if (l.k_col[mid], l.k_row[mid]) < key {
+                        lo = mid + 1;
+                    } else {
+                        hi = mid;
+                    }
+                }
+                (lo < l.k_row.len() && (l.k_col[lo], l.k_row[lo]) == key).then_some(nk + lo)
+            };
+            if want != Some(pos) {
+                return Err(format!("map entry for KKT ({r}, {c}) points elsewhere"));
+            }
+            if pr != pc {
+                if used[pos] {
+                    return Err(format!("two entries map to KKT ({r}, {c})"));
+                }
+                used[pos] = true;
+            }
+            Ok(())
+        };
+        for c in 0..s.n {
+            for e in s.p_colptr[c]..s.p_colptr[c + 1] {
+                at(self.p_map[e], s.p_rowval[e], c)?;
+            }
+            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
+                at(self.a_map[e], s.n + s.a_rowval[e], c)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Settings of the interior-point solver (defaults: Clarabel's).
+#[derive(Debug, Clone, Copy)]
+pub struct IpmSettings {
+    pub max_iter: u32,
+    pub time_limit_s: f64,
+    pub tol_gap_abs: f64,
+    pub tol_gap_rel: f64,
+    pub tol_feas: f64,
+    pub tol_infeas_abs: f64,
+    pub tol_infeas_rel: f64,
+    pub tol_ktratio: f64,
+    /// Reduced tolerances for `AlmostSolved` (and infeasibility) when a solve stops early.
+    pub reduced_tol_gap_abs: f64,
+    pub reduced_tol_gap_rel: f64,
+    pub reduced_tol_feas: f64,
+    pub reduced_tol_infeas_abs: f64,
+    pub reduced_tol_infeas_rel: f64,
+    pub reduced_tol_ktratio: f64,
+    pub max_step_fraction: f64,
+    pub min_terminate_step_length: f64,
+    /// Static regularisation `eps` on the KKT diagonal (signed by block).
+    pub static_reg: f64,
+    /// Pivots `d` with `sign * d <= dyn_reg_eps` become `sign * dyn_reg_delta`.
+    pub dyn_reg_eps: f64,
+    pub dyn_reg_delta: f64,
+    /// Refinement steps per KKT solve when refinement is on.
+    pub refine_max_iter: u32,
+    /// Refine every solve (Clarabel's policy). Off by default: the iteration runs without
+    /// refinement (the static regularisation perturbs directions by ~1e-8, which the
+    /// predictor-corrector absorbs) and switches refinement on, from the previous iterate, as
+    /// soon as an iteration fails (no usable step, non-finite direction, residuals growing).
+    pub refine_always: bool,
+    pub refine_reltol: f64,
+    pub refine_abstol: f64,
+    pub refine_stop_ratio: f64,
+    /// Ruiz equilibration passes (with cost scaling) before each solve; 0 disables it.
+    /// Clarabel makes 10; on the MPC and benchmark QPs 3 give the same iteration counts, and a
+    /// pass costs about as much as half an iteration, so the default is 5.
+    pub equilibrate_max_iter: u32,
+    pub equilibrate_min_scaling: f64,
+    pub equilibrate_max_scaling: f64,
+}
+
+impl Default for IpmSettings {
+    fn default() -> Self {
+        Self {
+            max_iter: 100,
+            time_limit_s: f64::INFINITY,
+            tol_gap_abs: 1e-8,
+            tol_gap_rel: 1e-8,
+            tol_feas: 1e-8,
+            tol_infeas_abs: 1e-8,
+            tol_infeas_rel: 1e-8,
+            tol_ktratio: 1e-6,
+            reduced_tol_gap_abs: 5e-5,
+            reduced_tol_gap_rel: 5e-5,
+            reduced_tol_feas: 1e-4,
+            reduced_tol_infeas_abs: 5e-12,
+            reduced_tol_infeas_rel: 5e-5,
+            reduced_tol_ktratio: 1e-4,
+            max_step_fraction: 0.99,
+            min_terminate_step_length: 1e-4,
+            static_reg: 1e-8,
+            dyn_reg_eps: 1e-13,
+            dyn_reg_delta: 2e-7,
+            refine_max_iter: 3,
+            refine_always: false,
+            refine_reltol: 1e-13,
+            refine_abstol: 1e-12,
+            refine_stop_ratio: 5.0,
+            equilibrate_max_iter: 5,
+            equilibrate_min_scaling: 1e-4,
+            equilibrate_max_scaling: 1e4,
+        }
+    }
+}
+
+impl From<Limits> for IpmSettings {
+    /// The limits the Clarabel backend takes: iteration cap, time budget, and one tolerance for
+    /// gap and feasibility.
+    fn from(l: Limits) -> Self {
+        Self {
+            max_iter: l.max_iter,
+            time_limit_s: l.time_limit_s,
+            tol_gap_abs: l.tol,
+            tol_gap_rel: l.tol,
+            tol_feas: l.tol,
+            ..Self::default()
+        }
+    }
+}
+
+/// Details of the last solve beyond [`SolveInfo`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct IpmStats {
+    pub cost_primal: f64,
+    pub cost_dual: f64,
+    pub gap_abs: f64,
+    pub gap_rel: f64,
+    /// Relative primal and dual residuals (what `tol_feas` bounds).
+    pub res_primal: f64,
+    pub res_dual: f64,
+    pub ktratio: f64,
+    pub mu: f64,
+    pub factorizations: u32,
+    /// Total iterative-refinement steps over all KKT solves.
+    pub refine_steps: u32,
+    /// Pivots replaced by dynamic regularisation, summed over factorisations.
+    pub dynamic_regularizations: u32,
+    /// Whether iterative refinement was on (always, or switched on after a failed iteration).
+    pub refined: bool,
+}
+
+/// A QP solver bound to one structure, with the interface the runtime switches on.
+pub trait QpSolver {
+    fn structure(&self) -> &'static QpStructure;
+    /// Overwrites the data and solves.
+    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError>;
+    /// Primal solution (or certificate) of the last solve.
+    fn x(&self) -> &[f64];
+    /// Multipliers of `A x + s = b` of the last solve.
+    fn z(&self) -> &[f64];
+}
+
+impl QpSolver for ClarabelQp {
+    fn structure(&self) -> &'static QpStructure {
+        ClarabelQp::structure(self)
+    }
+    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        ClarabelQp::solve(self, values)
+    }
+    fn x(&self) -> &[f64] {
+        ClarabelQp::x(self)
+    }
+    fn z(&self) -> &[f64] {
+        ClarabelQp::z(self)
+    }
+}
+
+/// The KKT matrix of one structure: values, factors and the refinement work space (all in the
+/// permuted ordering).
+#[derive(Debug)]
+struct Kkt {
+    t: &'static KktTables,
+    ldl: Ldl,
+    kval: Vec<f64>,
+    /// The static regularisation currently on the diagonal.
+    eps: f64,
+    b: Vec<f64>,
+    x: Vec<f64>,
+    e: Vec<f64>,
+    dx: Vec<f64>,
+    refine_steps: u32,
+}
+
+impl Kkt {
+    fn new(t: &'static KktTables) -> Self {
+        let nk = t.n_kkt();
+        Self {
+            t,
+            ldl: Ldl::new(&t.ldl),
+            kval: vec![0.0; t.ldl.nnz_k()],
+            eps: 0.0,
+            b: vec![0.0; nk],
+            x: vec![0.0; nk],
+            e: vec![0.0; nk],
+            dx: vec![0.0; nk],
+            refine_steps: 0,
+        }
+    }
+
+    /// Scatters `P` and `A` into the value array; returns `P`'s diagonal in `p_diag` (the
+    /// diagonal is written per iteration by `set_diagonal`).
+    fn load(&mut self, s: &QpStructure, v: &QpValues, p_diag: &mut [f64]) {
+        self.kval.fill(0.0);
+        for (&pos, &a) in self.t.a_map.iter().zip(&v.a) {
+            self.kval[pos] = a;
+        }
+        p_diag.fill(0.0);
+        for (c, (d, col)) in p_diag.iter_mut().zip(s.p_colptr.windows(2)).enumerate() {
+            for e in col[0]..col[1] {
+                if s.p_rowval[e] == c {
+                    *d += v.p[e];
+                } else {
+                    self.kval[self.t.p_map[e]] = v.p[e];
+                }
+            }
+        }
+    }
+
+    /// Writes the diagonal `P_ii + eps` and `-(h_i + eps)`.
+    fn set_diagonal(&mut self, p_diag: &[f64], h: &[f64], eps: f64) {
+        let (ix, iz) = self.t.iperm.split_at(p_diag.len());
+        for (&pos, &d) in ix.iter().zip(p_diag) {
+            self.kval[pos] = d + eps;
+        }
+        for (&pos, &d) in iz.iter().zip(h) {
+            self.kval[pos] = -(d + eps);
+        }
+        self.eps = eps;
+    }
+
+    fn factor(&mut self, st: &IpmSettings) -> bool {
+        self.ldl
+            .factor(&self.t.ldl, &self.kval, st.dyn_reg_eps, st.dyn_reg_delta)
+            .is_ok()
+    }
+
+    /// `e = b - K0 x` with `K0` the matrix without static regularisation; returns `|e|_inf`.
+    fn residual(&self, x: &[f64], e: &mut [f64]) -> f64 {
+        let p = &self.t.ldl;
+        let n = p.n;
+        for (k, ek) in e.iter_mut().enumerate() {
+            *ek = self.b[k] - (self.kval[k] - f64::from(p.sign[k]) * self.eps) * x[k];
+        }
+        for ((&r, &c), &v) in p.k_row.iter().zip(p.k_col).zip(&self.kval[n..]) {
+            e[r] -= v * x[c];
+            e[c] -= v * x[r];
+        }
+        e.iter().fold(0.0, |m, v| m.max(v.abs()))
+    }
+
+    /// Solves `K0 [x; z] = [bx; bz]` with the factors of `K` and iterative refinement.
+    /// Returns false when the result is not finite.
+    fn solve(
+        &mut self,
+        st: &IpmSettings,
+        refine_steps: u32,
+        bx: &[f64],
+        bz: &[f64],
+        outx: &mut [f64],
+        outz: &mut [f64],
+    ) -> bool {
+        let t = self.t;
+        let n = t.n;
+        for (i, &v) in bx.iter().enumerate() {
+            self.b[t.iperm[i]] = v;
+        }
+        for (i, &v) in bz.iter().enumerate() {
+            self.b[t.iperm[n + i]] = v;
+        }
+        self.x.copy_from_slice(&self.b);
+        self.ldl.solve(&t.ldl, &mut self.x);
+        if refine_steps == 0 {
+            // The sum is finite exactly when every entry is (short of overflow).
+            let mut sum = 0.0;
+            let (ix, iz) = t.iperm.split_at(n);
+            for (o, &k) in outx.iter_mut().zip(ix) {
+                *o = self.x[k];
+                sum += *o;
+            }
+            for (o, &k) in outz.iter_mut().zip(iz) {
+                *o = self.x[k];
+                sum += *o;
+            }
+            return sum.is_finite();
+        }
+        let normb = self.b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut e = std::mem::take(&mut self.e);
+        let mut dx = std::mem::take(&mut self.dx);
+        let mut norme = self.residual(&self.x, &mut e);
+        let mut finite = norme.is_finite();
+        for _ in 0..refine_steps {
+            if !finite || norme <= st.refine_abstol + st.refine_reltol * normb {
+                break;
+            }
+            self.refine_steps += 1;
+            let last = norme;
+            dx.copy_from_slice(&e);
+            self.ldl.solve(&t.ldl, &mut dx);
+            for (d, &x) in dx.iter_mut().zip(&self.x) {
+                *d += x;
+            }
+            norme = self.residual(&dx, &mut e);
+            if !norme.is_finite() {
+                finite = false;
+                break;
+            }
+            let ratio = last / norme;
+            if ratio < st.refine_stop_ratio {
+                if ratio > 1.0 {
+                    std::mem::swap(&mut self.x, &mut dx);
+                }
+                break;
+            }
+            std::mem::swap(&mut self.x, &mut dx);
+        }
+        self.e = e;
+        self.dx = dx;
+        for (i, o) in outx.iter_mut().enumerate() {
+            *o = self.x[t.iperm[i]];
+        }
+        for (i, o) in outz.iter_mut().enumerate() {
+            *o = self.x[t.iperm[n + i]];
+        }
+        finite
+    }
+}
+
+/// Internal outcome before mapping to [`SolveStatus`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Status {
+    Unsolved,
+    Solved,
+    PrimalInfeasible,
+    DualInfeasible,
+    MaxIterations,
+    TimeLimit,
+    InsufficientProgress,
+    NumericalError,
+    /// A factorisation met a non-finite pivot.
+    FactorError,
+}
+
+/// Iterate of the embedding.
+#[derive(Debug, Clone)]
+struct Iterate {
+    x: Vec<f64>,
+    s: Vec<f64>,
+    z: Vec<f64>,
+    tau: f64,
+    kappa: f64,
+}
+
+impl Iterate {
+    fn new(n: usize, m: usize) -> Self {
+        Self {
+            x: vec![0.0; n],
+            s: vec![0.0; m],
+            z: vec![0.0; m],
+            tau: 1.0,
+            kappa: 1.0,
+        }
+    }
+    fn copy_from(&mut self, o: &Self) {
+        self.x.copy_from_slice(&o.x);
+        self.s.copy_from_slice(&o.s);
+        self.z.copy_from_slice(&o.z);
+        self.tau = o.tau;
+        self.kappa = o.kappa;
+    }
+}
+
+/// Residuals of the embedding and the products they are built from.
+#[derive(Debug)]
+struct Residuals {
+    px: Vec<f64>,
+    /// `-A'z`
+    rx_inf: Vec<f64>,
+    /// `Ax + s`
+    rz_inf: Vec<f64>,
+    rx: Vec<f64>,
+    rz: Vec<f64>,
+    rtau: f64,
+    dot_qx: f64,
+    dot_bz: f64,
+    dot_sz: f64,
+    dot_xpx: f64,
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// `|v .* w|_inf`
+fn scaled_norm(v: &[f64], w: &[f64]) -> f64 {
+    v.iter().zip(w).fold(0.0, |m, (x, y)| m.max((x * y).abs()))
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// `y = P x` with `P` symmetric, stored as its upper triangle.
+fn sym_mul(s: &QpStructure, p: &[f64], x: &[f64], y: &mut [f64]) {
+    y.fill(0.0);
+    for c in 0..s.n {
+        let xc = x[c];
+        let mut acc = 0.0;
+        let col = s.p_colptr[c]..s.p_colptr[c + 1];
+        for (&r, &v) in s.p_rowval[col.clone()].iter().zip(&p[col]) {
+            y[r] += v * xc;
+            if r != c {
+                acc += v * x[r];
+            }
+        }
+        y[c] += acc;
+    }
+}
+
+/// Moves the non-negative part of a cone vector into the interior (Clarabel's rule).
+fn shift_to_interior(v: &mut [f64]) {
+    if v.is_empty() {
+        return;
+    }
+    let min = v.iter().fold(f64::INFINITY, |m, &x| m.min(x));
+    let pos: f64 = v.iter().filter(|&&x| x > 0.0).sum();
+    let target = (0.1 * pos / v.len() as f64).max(1.0);
+    let shift = if min <= 0.0 {
+        -min + target
+    } else if min < target {
+        target - min
+    } else {
+        0.0
+    };
+    v.iter_mut().for_each(|x| *x += shift);
+}
+
+/// The interior-point solver for one structure; every buffer is allocated here, once.
+#[derive(Debug)]
+pub struct IpmSolver {
+    structure: &'static QpStructure,
+    settings: IpmSettings,
+    kkt: Kkt,
+    p_diag: Vec<f64>,
+    /// `s / z` on inequality rows, 0 on equality rows.
+    h: Vec<f64>,
+    /// `1 / z` on inequality rows (this iteration's).
+    zinv: Vec<f64>,
+    it: Iterate,
+    prev: Iterate,
+    step: Iterate,
+    res: Residuals,
+    rhs_x: Vec<f64>,
+    rhs_z: Vec<f64>,
+    rhs_s: Vec<f64>,
+    /// Solution of the constant system `K [x2; z2] = [-q; b]`.
+    x2: Vec<f64>,
+    z2: Vec<f64>,
+    x1: Vec<f64>,
+    z1: Vec<f64>,
+    ds_const: Vec<f64>,
+    wx: Vec<f64>,
+    wz: Vec<f64>,
+    x_out: Vec<f64>,
+    z_out: Vec<f64>,
+    s_out: Vec<f64>,
+    stats: IpmStats,
+    iterations: u32,
+    /// Iterative refinement on for the current solve.
+    refine: bool,
+    /// Infinity norms of the original `q` and `b`.
+    normq: f64,
+    normb: f64,
+    /// The equilibrated data the iteration runs on: `c D P D`, `c D q`, `E A D`, `E b`.
+    scaled: QpValues,
+    d: Vec<f64>,
+    dinv: Vec<f64>,
+    e: Vec<f64>,
+    einv: Vec<f64>,
+    c: f64,
+}
+
+impl IpmSolver {
+    /// A solver with default settings ([`IpmSettings::default`], Clarabel's tolerances).
+    pub fn new(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+    ) -> Result<Self, SolveError> {
+        Self::with_settings(structure, tables, IpmSettings::default())
+    }
+
+    /// A solver with the iteration cap, time budget and tolerance of `limits` (the arguments
+    /// of [`ClarabelQp::new`], so callers can switch between the two).
+    pub fn with_limits(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+        limits: Limits,
+    ) -> Result<Self, SolveError> {
+        Self::with_settings(structure, tables, limits.into())
+    }
+
+    pub fn with_settings(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+        settings: IpmSettings,
+    ) -> Result<Self, SolveError> {
+        let qp = structure.name;
+        structure
+            .validate()
+            .and_then(|()| tables.validate(structure))
+            .map_err(|reason| SolveError::BadStructure { qp, reason })?;
+        let (n, m) = (structure.n, structure.m);
+        Ok(Self {
+            structure,
+            settings,
+            kkt: Kkt::new(tables),
+            p_diag: vec![0.0; n],
+            h: vec![0.0; m],
+            zinv: vec![0.0; m],
+            it: Iterate::new(n, m),
+            prev: Iterate::new(n, m),
+            step: Iterate::new(n, m),
+            res: Residuals {
+                px: vec![0.0; n],
+                rx_inf: vec![0.0; n],
+                rz_inf: vec![0.0; m],
+                rx: vec![0.0; n],
+                rz: vec![0.0; m],
+                rtau: 0.0,
+                dot_qx: 0.0,
+                dot_bz: 0.0,
+                dot_sz: 0.0,
+                dot_xpx: 0.0,
+            },
+            rhs_x: vec![0.0; n],
+            rhs_z: vec![0.0; m],
+            rhs_s: vec![0.0; m],
+            x2: vec![0.0; n],
+            z2: vec![0.0; m],
+            x1: vec![0.0; n],
+            z1: vec![0.0; m],
+            ds_const: vec![0.0; m],
+            wx: vec![0.0; n],
+            wz: vec![0.0; m],
+            x_out: vec![0.0; n],
+            z_out: vec![0.0; m],
+            s_out: vec![0.0; m],
+            stats: IpmStats::default(),
+            iterations: 0,
+            refine: false,
+            normq: 0.0,
+            normb: 0.0,
+            scaled: QpValues::zeros(structure),
+            d: vec![1.0; n],
+            dinv: vec![1.0; n],
+            e: vec![1.0; m],
+            einv: vec![1.0; m],
+            c: 1.0,
+        })
+    }
+
+    pub fn structure(&self) -> &'static QpStructure {
+        self.structure
+    }
+
+    pub fn tables(&self) -> &'static KktTables {
+        self.kkt.t
+    }
+
+    pub fn settings(&self) -> &IpmSettings {
+        &self.settings
+    }
+
+    pub fn set_settings(&mut self, settings: IpmSettings) {
+        self.settings = settings;
+    }
+
+    /// Primal solution of the last solve (a certificate when dual infeasible).
+    pub fn x(&self) -> &[f64] {
+        &self.x_out
+    }
+
+    /// Multipliers of `A x + s = b` of the last solve (a certificate when primal infeasible).
+    pub fn z(&self) -> &[f64] {
+        &self.z_out
+    }
+
+    /// Slacks `s = b - A x` (as iterated) of the last solve.
+    pub fn s(&self) -> &[f64] {
+        &self.s_out
+    }
+
+    /// Details of the last solve.
+    pub fn stats(&self) -> &IpmStats {
+        &self.stats
+    }
+
+    /// Spec constraints whose rows carry the infeasibility certificate of the last solve (rows
+    /// with a non-negligible multiplier), deduplicated, in row order. Diagnostic; allocates.
+    pub fn infeasible_constraints(&self) -> Vec<&'static str> {
+        let z = self.z();
+        let scale = inf_norm(z);
+        let mut names: Vec<&'static str> = Vec::new();
+        for (row, v) in z.iter().enumerate() {
+            if scale > 0.0
+                && v.abs() > 1e-6 * scale
+                && let Some(name) = self.structure.spec_constraint_of_row(row)
+                && !names.contains(&name)
+            {
+                names.push(name);
+            }
+        }
+        names
+    }
+
+    /// Solves the QP with these values. Allocates nothing.
+    pub fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        let s = self.structure;
+        let qp = s.name;
+        if values.p.len() != s.p_nnz()
+            || values.q.len() != s.n
+            || values.a.len() != s.a_nnz()
+            || values.b.len() != s.m
+        {
+            return Err(SolveError::BadStructure {
+                qp,
+                reason: String::from("values do not match the structure's dimensions"),
+            });
+        }
+        if !values.all_finite() {
+            return Err(SolveError::NonFinite {
+                qp,
+                what: "QP data",
+            });
+        }
+        let start = Instant::now();
+        self.normq = inf_norm(&values.q);
+        self.normb = inf_norm(&values.b);
+        self.equilibrate(values);
+        let empty = QpValues {
+            p: Vec::new(),
+            q: Vec::new(),
+            a: Vec::new(),
+            b: Vec::new(),
+        };
+        let scaled = std::mem::replace(&mut self.scaled, empty);
+        let status = self.run(&scaled, start);
+        self.scaled = scaled;
+        let st = self.stats;
+        let (status, objective) = match status {
+            Status::Solved => (SolveStatus::Solved, st.cost_primal),
+            Status::PrimalInfeasible => (SolveStatus::PrimalInfeasible, f64::NAN),
+            Status::DualInfeasible => (SolveStatus::DualInfeasible, f64::NAN),
+            other => {
+                // Stopped early: usable at reduced accuracy?
+                match self.check_convergence(true) {
+                    Status::Solved => (SolveStatus::AlmostSolved, st.cost_primal),
+                    Status::PrimalInfeasible => (SolveStatus::PrimalInfeasible, f64::NAN),
+                    Status::DualInfeasible => (SolveStatus::DualInfeasible, f64::NAN),
+                    _ => (
+                        match other {
+                            Status::MaxIterations => SolveStatus::MaxIterations,
+                            Status::TimeLimit => SolveStatus::TimeLimit,
+                            _ => SolveStatus::NumericalError,
+                        },
+                        st.cost_primal,
+                    ),
+                }
+            }
+        };
+        // Unscale: by tau for solutions, by kappa for certificates.
+        let infeasible = matches!(
+            status,
+            SolveStatus::PrimalInfeasible | SolveStatus::DualInfeasible
+        );
+        let scale = 1.0
+            / if infeasible {
+                self.it.kappa
+            } else {
+                self.it.tau
+            };
+        for ((o, &v), &d) in self.x_out.iter_mut().zip(&self.it.x).zip(&self.d) {
+            *o = v * d * scale;
+        }
+        let zs = scale / self.c;
+        for ((o, &v), &e) in self.z_out.iter_mut().zip(&self.it.z).zip(&self.e) {
+            *o = v * e * zs;
+        }
+        for ((o, &v), &e) in self.s_out.iter_mut().zip(&self.it.s).zip(&self.einv) {
+            *o = v * e * scale;
+        }
+        // Overflowing data (finite but huge) can end in a "converged" NaN iterate: never hand
+        // that out as a solution.
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let status = if status.is_usable()
+            && !(finite(&self.x_out) && finite(&self.z_out) && objective.is_finite())
+        {
+            SolveStatus::NumericalError
+        } else {
+            status
+        };
+        Ok(SolveInfo {
+            status,
+            iterations: self.iterations,
+            time_s: start.elapsed().as_secs_f64(),
+            objective,
+            res_primal: st.res_primal,
+            res_dual: st.res_dual,
+        })
+    }
+}
+
+// The iteration proper.
+impl IpmSolver {
+    fn run(&mut self, v: &QpValues, start: Instant) -> Status {
+        let s = self.structure;
+        let (n_eq, m) = (s.n_eq, s.m);
+        let st = self.settings;
+        self.stats = IpmStats::default();
+        self.kkt.refine_steps = 0;
+        self.iterations = 0;
+        self.refine = st.refine_always;
+        self.stats.refined = self.refine;
+        self.kkt.load(s, v, &mut self.p_diag);
+
+        // Initial point: K(H = I) [x; z] = [-q; b], s = -z, shifted into the cone.
+        self.h[..n_eq].fill(0.0);
+        self.h[n_eq..].fill(1.0);
+        self.kkt.set_diagonal(&self.p_diag, &self.h, st.static_reg);
+        if !self.factor() {
+            return Status::NumericalError;
+        }
+        for (w, &q) in self.wx.iter_mut().zip(&v.q) {
+            *w = -q;
+        }
+        let r = self.refine_steps();
+        if !self
+            .kkt
+            .solve(&st, r, &self.wx, &v.b, &mut self.it.x, &mut self.it.z)
+        {
+            return Status::NumericalError;
+        }
+        self.it.s[..n_eq].fill(0.0);
+        for i in n_eq..m {
+            self.it.s[i] = -self.it.z[i];
+        }
+        shift_to_interior(&mut self.it.s[n_eq..]);
+        shift_to_interior(&mut self.it.z[n_eq..]);
+        self.it.tau = 1.0;
+        self.it.kappa = 1.0;
+        self.prev.copy_from(&self.it);
+
+        let degree = (m - n_eq) as f64 + 1.0;
+        let mut iter: u32 = 0;
+        let mut prev_res = (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        loop {
+            self.update_residuals(v);
+            let mu = (self.res.dot_sz + self.it.tau * self.it.kappa) / degree;
+            self.stats.mu = mu;
+            self.update_info();
+            let mut status = self.check_convergence(false);
+            // Poor progress (Clarabel's rules): residuals growing near or past convergence.
+            let info = self.stats;
+            if status == Status::Unsolved
+                && iter > 1
+                && (info.res_dual > prev_res.1 || info.res_primal > prev_res.0)
+            {
+                if info.ktratio < 100.0 * f64::EPSILON
+                    && (prev_res.2 < st.tol_gap_abs || prev_res.3 < st.tol_gap_rel)
+                {
+                    status = Status::InsufficientProgress;
+                }
+                if info.ktratio < 1.0
+                    && ((info.res_dual > 100.0 * st.tol_feas && info.res_dual > 100.0 * prev_res.1)
+                        || (info.res_primal > 100.0 * st.tol_feas
+                            && info.res_primal > 100.0 * prev_res.0))
+                {
+                    status = Status::InsufficientProgress;
+                }
+            }
+            if status == Status::Unsolved {
+                if iter == st.max_iter {
+                    status = Status::MaxIterations;
+                } else if st.time_limit_s.is_finite()
+                    && start.elapsed().as_secs_f64() > st.time_limit_s
+                {
+                    status = Status::TimeLimit;
+                }
+            }
+            if status == Status::InsufficientProgress {
+                // Fall back to the previous iterate, which was better; retry with refinement.
+                self.it.copy_from(&self.prev);
+                self.update_residuals(v);
+                self.update_info();
+                if self.switch_refinement_on() {
+                    prev_res = (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+                    continue;
+                }
+            }
+            if status != Status::Unsolved {
+                return status;
+            }
+            prev_res = (info.res_primal, info.res_dual, info.gap_abs, info.gap_rel);
+            iter += 1;
+            self.iterations = iter;
+            match self.iterate(v, mu, iter) {
+                Ok(()) => {}
+                Err(Status::NumericalError) if self.switch_refinement_on() => {
+                    // The step was not taken: the iterate is unchanged; retry refined.
+                    prev_res = (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+                }
+                Err(Status::InsufficientProgress) if self.switch_refinement_on() => {
+                    prev_res = (f64::INFINITY, f64::INFINITY, f64::INFINITY, f64::INFINITY);
+                }
+                Err(e) => return e,
+            }
+        }
+    }
+
+    fn refine_steps(&self) -> u32 {
+        if self.refine {
+            self.settings.refine_max_iter
+        } else {
+            0
+        }
+    }
+
+    /// Turns iterative refinement on for the rest of this solve; false if it already was.
+    fn switch_refinement_on(&mut self) -> bool {
+        if self.refine || self.settings.refine_max_iter == 0 {
+            return false;
+        }
+        self.refine = true;
+        self.stats.refined = true;
+        true
+    }
+
+    /// One predictor-corrector iteration from the current iterate (residuals up to date).
+    /// On error the iterate is unchanged. A failed factorisation (non-finite pivot) is
+    /// `FactorError`: refinement cannot help it.
+    fn iterate(&mut self, v: &QpValues, mu: f64, iter: u32) -> Result<(), Status> {
+        let s = self.structure;
+        let (n_eq, m) = (s.n_eq, s.m);
+        let st = self.settings;
+        let r = self.refine_steps();
+        for i in n_eq..m {
+            let zi = 1.0 / self.it.z[i];
+            self.zinv[i] = zi;
+            self.h[i] = self.it.s[i] * zi;
+        }
+        self.kkt.set_diagonal(&self.p_diag, &self.h, st.static_reg);
+        if !self.factor() {
+            return Err(Status::FactorError);
+        }
+        // Constant part of the embedding's solves.
+        for (w, &q) in self.wx.iter_mut().zip(&v.q) {
+            *w = -q;
+        }
+        if !self
+            .kkt
+            .solve(&st, r, &self.wx, &v.b, &mut self.x2, &mut self.z2)
+        {
+            return Err(Status::NumericalError);
+        }
+        let tau_den = self.tau_denominator(v);
+
+        // Affine (predictor) direction.
+        self.rhs_x.copy_from_slice(&self.res.rx);
+        self.rhs_z.copy_from_slice(&self.res.rz);
+        self.rhs_s[..n_eq].fill(0.0);
+        for i in n_eq..m {
+            self.rhs_s[i] = self.it.s[i] * self.it.z[i];
+        }
+        let rhs_tau = self.res.rtau;
+        let rhs_kappa = self.it.tau * self.it.kappa;
+        if !self.direction(v, r, rhs_tau, rhs_kappa, tau_den) {
+            return Err(Status::NumericalError);
+        }
+        let alpha_aff = self.step_length();
+        let sigma = (1.0 - alpha_aff).powi(3);
+        // Reduced Mehrotra correction in the first iteration (badly centred start).
+        let mcorr = if iter > 1 { 1.0 } else { alpha_aff };
+
+        // Combined (corrector) direction.
+        let sm = sigma * mu;
+        for (r, &x) in self.rhs_x.iter_mut().zip(&self.res.rx) {
+            *r = (1.0 - sigma) * x;
+        }
+        for i in n_eq..m {
+            self.rhs_s[i] =
+                self.it.s[i] * self.it.z[i] + mcorr * self.step.s[i] * self.step.z[i] - sm;
+        }
+        for (r, &x) in self.rhs_z.iter_mut().zip(&self.res.rz) {
+            *r = (1.0 - sigma) * x;
+        }
+        let rhs_tau = (1.0 - sigma) * self.res.rtau;
+        let rhs_kappa = -sm + mcorr * self.step.tau * self.step.kappa + self.it.tau * self.it.kappa;
+        if !self.direction(v, r, rhs_tau, rhs_kappa, tau_den) {
+            return Err(Status::NumericalError);
+        }
+        let alpha = st.max_step_fraction * self.step_length();
+        if alpha < st.min_terminate_step_length {
+            // No usable step: keep the current iterate.
+            return Err(Status::InsufficientProgress);
+        }
+        self.prev.copy_from(&self.it);
+        let (it, d) = (&mut self.it, &self.step);
+        for (a, &b) in it.x.iter_mut().zip(&d.x) {
+            *a += alpha * b;
+        }
+        for (a, &b) in it.s.iter_mut().zip(&d.s) {
+            *a += alpha * b;
+        }
+        for (a, &b) in it.z.iter_mut().zip(&d.z) {
+            *a += alpha * b;
+        }
+        it.tau += alpha * d.tau;
+        it.kappa += alpha * d.kappa;
+        Ok(())
+    }
+
+    /// Ruiz equilibration of `[[P, A'], [A, 0]]` with cost scaling (Clarabel's scheme):
+    /// `scaled = (c D P D, c D q, E A D, E b)`.
+    fn equilibrate(&mut self, v: &QpValues) {
+        let s = self.structure;
+        let st = self.settings;
+        let sv = &mut self.scaled;
+        sv.p.copy_from_slice(&v.p);
+        sv.q.copy_from_slice(&v.q);
+        sv.a.copy_from_slice(&v.a);
+        sv.b.copy_from_slice(&v.b);
+        self.d.fill(1.0);
+        self.e.fill(1.0);
+        self.c = 1.0;
+        let (lo, hi) = (st.equilibrate_min_scaling, st.equilibrate_max_scaling);
+        // dinv/einv serve as the work vectors of each pass.
+        let (dw, ew) = (&mut self.dinv, &mut self.einv);
+        for _ in 0..st.equilibrate_max_iter {
+            dw.fill(0.0);
+            ew.fill(0.0);
+            for c in 0..s.n {
+                for k in s.p_colptr[c]..s.p_colptr[c + 1] {
+                    let (r, a) = (s.p_rowval[k], sv.p[k].abs());
+                    dw[c] = dw[c].max(a);
+                    dw[r] = dw[r].max(a);
+                }
+                for k in s.a_colptr[c]..s.a_colptr[c + 1] {
+                    let (r, a) = (s.a_rowval[k], sv.a[k].abs());
+                    dw[c] = dw[c].max(a);
+                    ew[r] = ew[r].max(a);
+                }
+            }
+            // Pass factor 1/sqrt(norm) (1 for empty rows/columns), with the cumulative scaling
+            // kept in [lo, hi] (divides only when a bound is hit).
+            let factor = |w: &mut f64, d: f64| {
+                let x = if *w == 0.0 { 1.0 } else { 1.0 / w.sqrt() };
+                let dn = d * x;
+                *w = if dn < lo {
+                    lo / d
+                } else if dn > hi {
+                    hi / d
+                } else {
+                    x
+                };
+            };
+            for (w, &d) in dw.iter_mut().zip(&self.d) {
+                factor(w, d);
+            }
+            for (w, &e) in ew.iter_mut().zip(&self.e) {
+                factor(w, e);
+            }
+            for c in 0..s.n {
+                for k in s.p_colptr[c]..s.p_colptr[c + 1] {
+                    sv.p[k] *= dw[s.p_rowval[k]] * dw[c];
+                }
+                for k in s.a_colptr[c]..s.a_colptr[c + 1] {
+                    sv.a[k] *= ew[s.a_rowval[k]] * dw[c];
+                }
+                sv.q[c] *= dw[c];
+                self.d[c] *= dw[c];
+            }
+            for (i, &w) in ew.iter().enumerate() {
+                sv.b[i] *= w;
+                self.e[i] *= w;
+            }
+            // Cost scaling: the larger of |q|_inf and the mean column norm of P to one.
+            let mut mean = 0.0;
+            for c in 0..s.n {
+                let col = &sv.p[s.p_colptr[c]..s.p_colptr[c + 1]];
+                mean += col.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            }
+            mean /= s.n.max(1) as f64;
+            let nq = inf_norm(&sv.q);
+            if mean != 0.0 && nq != 0.0 {
+                let ct = (1.0 / nq.max(mean)).clamp(lo / self.c, hi / self.c);
+                sv.p.iter_mut().for_each(|x| *x *= ct);
+                sv.q.iter_mut().for_each(|x| *x *= ct);
+                self.c *= ct;
+            }
+        }
+        for (i, &d) in self.dinv.iter_mut().zip(&self.d) {
+            *i = 1.0 / d;
+        }
+        for (i, &e) in self.einv.iter_mut().zip(&self.e) {
+            *i = 1.0 / e;
+        }
+    }
+
+    fn factor(&mut self) -> bool {
+        let ok = self.kkt.factor(&self.settings);
+        self.stats.factorizations += 1;
+        self.stats.dynamic_regularizations += self.kkt.ldl.dynamic_regularizations as u32;
+        ok
+    }
+
+    fn update_residuals(&mut self, v: &QpValues) {
+        let s = self.structure;
+        let (it, r) = (&self.it, &mut self.res);
+        sym_mul(s, &v.p, &it.x, &mut r.px);
+        r.rz_inf.copy_from_slice(&it.s);
+        for c in 0..s.n {
+            let xc = it.x[c];
+            let mut acc = 0.0;
+            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
+                let row = s.a_rowval[e];
+                r.rz_inf[row] += v.a[e] * xc;
+                acc += v.a[e] * it.z[row];
+            }
+            r.rx_inf[c] = -acc;
+        }
+        for i in 0..s.n {
+            r.rx[i] = -r.px[i] - it.tau * v.q[i] + r.rx_inf[i];
+        }
+        for i in 0..s.m {
+            r.rz[i] = r.rz_inf[i] - it.tau * v.b[i];
+        }
+        r.dot_qx = dot(&v.q, &it.x);
+        r.dot_bz = dot(&v.b, &it.z);
+        r.dot_sz = dot(&it.s[s.n_eq..], &it.z[s.n_eq..]);
+        r.dot_xpx = dot(&it.x, &r.px);
+        r.rtau = r.dot_qx + r.dot_bz + it.kappa + r.dot_xpx / it.tau;
+        self.stats.refine_steps = self.kkt.refine_steps;
+    }
+
+    /// Costs, relative residuals and gaps of the normalised iterate (Clarabel's definitions,
+    /// on the unscaled data, infinity norms).
+    fn update_info(&mut self) {
+        let (it, r, info) = (&self.it, &self.res, &mut self.stats);
+        let tinv = 1.0 / it.tau;
+        let cinv = 1.0 / self.c;
+        let xpx_half = 0.5 * r.dot_xpx * tinv * tinv;
+        info.cost_primal = (r.dot_qx * tinv + xpx_half) * cinv;
+        info.cost_dual = (-r.dot_bz * tinv - xpx_half) * cinv;
+        let (normx, normz, norms) = (
+            scaled_norm(&it.x, &self.d),
+            scaled_norm(&it.z, &self.e) * cinv,
+            scaled_norm(&it.s, &self.einv),
+        );
+        info.res_primal = scaled_norm(&r.rz, &self.einv) * tinv
+            / (1.0f64).max(self.normb + (normx + norms) * tinv);
+        info.res_dual = scaled_norm(&r.rx, &self.dinv) * tinv * cinv
+            / (1.0f64).max(self.normq + (normx + normz) * tinv);
+        info.gap_abs = (info.cost_primal - info.cost_dual).abs();
+        info.gap_rel =
+            info.gap_abs / (1.0f64).max(info.cost_primal.abs().min(info.cost_dual.abs()));
+        info.ktratio = it.kappa * tinv;
+    }
+
+    /// Optimality or infeasibility at full (`reduced = false`) or reduced tolerances.
+    fn check_convergence(&self, reduced: bool) -> Status {
+        let st = &self.settings;
+        let (gap_abs, gap_rel, feas, inf_abs, inf_rel, ktr) = if reduced {
+            (
+                st.reduced_tol_gap_abs,
+                st.reduced_tol_gap_rel,
+                st.reduced_tol_feas,
+                st.reduced_tol_infeas_abs,
+                st.reduced_tol_infeas_rel,
+                st.reduced_tol_ktratio,
+            )
+        } else {
+            (
+                st.tol_gap_abs,
+                st.tol_gap_rel,
+                st.tol_feas,
+                st.tol_infeas_abs,
+                st.tol_infeas_rel,
+                st.tol_ktratio,
+            )
+        };
+        let (info, r, it) = (&self.stats, &self.res, &self.it);
+        if info.ktratio <= 1.0
+            && (info.gap_abs < gap_abs || info.gap_rel < gap_rel)
+            && info.res_primal < feas
+            && info.res_dual < feas
+        {
+            return Status::Solved;
+        }
+        if info.ktratio > 1000.0 / ktr {
+            // Certificates in the original scaling (Clarabel's measures).
+            let cinv = 1.0 / self.c;
+            let (normx, normz, norms) = (
+                scaled_norm(&it.x, &self.d),
+                scaled_norm(&it.z, &self.e) * cinv,
+                scaled_norm(&it.s, &self.einv),
+            );
+            let res_primal_inf = scaled_norm(&r.rx_inf, &self.dinv) * cinv / normz.max(1.0);
+            if r.dot_bz < -inf_abs && res_primal_inf < -inf_rel * r.dot_bz {
+                return Status::PrimalInfeasible;
+            }
+            let res_dual_inf = (scaled_norm(&r.px, &self.dinv) * cinv / normx.max(1.0))
+                .max(scaled_norm(&r.rz_inf, &self.einv) / (normx + norms).max(1.0));
+            if r.dot_qx < -inf_abs && res_dual_inf < -inf_rel * r.dot_qx {
+                return Status::DualInfeasible;
+            }
+        }
+        Status::Unsolved
+    }
+
+    /// `kappa/tau - q'x2 - b'z2 + (xi - x2)'P(xi - x2) - x2'P x2`, `xi = x / tau`: the pivot of
+    /// the embedding's tau equation (Clarabel's form), the same for both directions.
+    fn tau_denominator(&mut self, v: &QpValues) -> f64 {
+        let s = self.structure;
+        let tinv = 1.0 / self.it.tau;
+        // wx = xi - x2; wz's first n entries hold P wx (wx and x1 are free here).
+        for i in 0..s.n {
+            self.wx[i] = self.it.x[i] * tinv - self.x2[i];
+        }
+        sym_mul(s, &v.p, &self.wx, &mut self.x1);
+        let q1 = dot(&self.wx, &self.x1);
+        sym_mul(s, &v.p, &self.x2, &mut self.x1);
+        let q2 = dot(&self.x2, &self.x1);
+        self.it.kappa * tinv - dot(&v.q, &self.x2) - dot(&v.b, &self.z2) + q1 - q2
+    }
+
+    /// The step for the right-hand sides in `rhs_*` (Clarabel's reduced solve): `step`.
+    fn direction(
+        &mut self,
+        v: &QpValues,
+        refine_steps: u32,
+        rhs_tau: f64,
+        rhs_kappa: f64,
+        tau_den: f64,
+    ) -> bool {
+        let s = self.structure;
+        let (n_eq, m) = (s.n_eq, s.m);
+        let st = self.settings;
+        self.ds_const[..n_eq].fill(0.0);
+        for i in n_eq..m {
+            self.ds_const[i] = self.rhs_s[i] * self.zinv[i];
+        }
+        for i in 0..m {
+            self.wz[i] = self.ds_const[i] - self.rhs_z[i];
+        }
+        if !self.kkt.solve(
+            &st,
+            refine_steps,
+            &self.rhs_x,
+            &self.wz,
+            &mut self.x1,
+            &mut self.z1,
+        ) {
+            return false;
+        }
+        let (it, r) = (&self.it, &self.res);
+        let tinv = 1.0 / it.tau;
+        // 2 xi'P x1 = 2 (P x)'x1 / tau.
+        let tau_num = rhs_tau - rhs_kappa * tinv
+            + dot(&v.q, &self.x1)
+            + dot(&v.b, &self.z1)
+            + 2.0 * tinv * dot(&r.px, &self.x1);
+        let dtau = tau_num / tau_den;
+        if !dtau.is_finite() {
+            return false;
+        }
+        let d = &mut self.step;
+        d.tau = dtau;
+        for i in 0..s.n {
+            d.x[i] = self.x1[i] + dtau * self.x2[i];
+        }
+        for i in 0..m {
+            d.z[i] = self.z1[i] + dtau * self.z2[i];
+        }
+        d.s[..n_eq].fill(0.0);
+        for i in n_eq..m {
+            d.s[i] = -(self.h[i] * d.z[i] + self.ds_const[i]);
+        }
+        d.kappa = -(rhs_kappa + it.kappa * dtau) * tinv;
+        true
+    }
+
+    /// Largest step in (0, 1] keeping `s, z` (inequality rows), `tau` and `kappa` non-negative.
+    fn step_length(&self) -> f64 {
+        let (it, d) = (&self.it, &self.step);
+        let mut a: f64 = 1.0;
+        if d.tau < 0.0 {
+            a = a.min(-it.tau / d.tau);
+        }
+        if d.kappa < 0.0 {
+            a = a.min(-it.kappa / d.kappa);
+        }
+        let n_eq = self.structure.n_eq;
+        let rows = n_eq..self.structure.m;
+        for ((&z, &dz), (&s, &ds)) in it.z[rows.clone()]
+            .iter()
+            .zip(&d.z[rows.clone()])
+            .zip(it.s[rows.clone()].iter().zip(&d.s[rows]))
+        {
+            // Divide only where the component limits the current step.
+            if z + a * dz < 0.0 {
+                a = -z / dz;
+            }
+            if s + a * ds < 0.0 {
+                a = -s / ds;
+            }
+        }
+        a
+    }
+}
+
+impl QpSolver for IpmSolver {
+    fn structure(&self) -> &'static QpStructure {
+        self.structure
+    }
+    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        IpmSolver::solve(self, values)
+    }
+    fn x(&self) -> &[f64] {
+        &self.x_out
+    }
+    fn z(&self) -> &[f64] {
+        &self.z_out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shift_to_interior_follows_clarabel() {
+        // Negative entries: shift by -min, then by the target max(1, 0.1 sum(pos) / len).
+        let mut v = [-2.0, 1.0, 3.0];
+        shift_to_interior(&mut v);
+        assert_eq!(v, [1.0, 4.0, 6.0]);
+        // Positive but below the target: lifted to it.
+        let mut v = [0.5, 100.0];
+        shift_to_interior(&mut v);
+        let target = 0.1 * 100.5 / 2.0;
+        assert!((v[0] - target).abs() < 1e-12);
+        // Well inside: unchanged; empty: nothing to do.
+        let mut v = [10.0, 20.0];
+        shift_to_interior(&mut v);
+        assert_eq!(v, [10.0, 20.0]);
+        shift_to_interior(&mut []);
+    }
+
+    #[test]
+    fn fingerprint_sees_every_part_of_the_pattern() {
+        let base = pattern_fingerprint(2, 1, 0, &[0, 1, 2], &[0, 1], &[0, 1, 1], &[0]);
+        assert_eq!(
+            base,
+            pattern_fingerprint(2, 1, 0, &[0, 1, 2], &[0, 1], &[0, 1, 1], &[0])
+        );
+        for other in [
+            pattern_fingerprint(2, 1, 1, &[0, 1, 2], &[0, 1], &[0, 1, 1], &[0]),
+            pattern_fingerprint(2, 1, 0, &[0, 1, 2], &[0, 0], &[0, 1, 1], &[0]),
+            pattern_fingerprint(2, 1, 0, &[0, 1, 2], &[0, 1], &[0, 0, 1], &[0]),
+            // The same numbers split differently between the arrays.
+            pattern_fingerprint(2, 1, 0, &[0, 1, 2, 0], &[1], &[0, 1, 1], &[0]),
+        ] {
+            assert_ne!(base, other);
+        }
+    }
+
+    #[test]
+    fn limits_map_onto_settings() {
+        let st: IpmSettings = Limits {
+            max_iter: 7,
+            time_limit_s: 0.5,
+            tol: 1e-6,
+        }
+        .into();
+        assert_eq!((st.max_iter, st.time_limit_s), (7, 0.5));
+        assert_eq!(
+            (st.tol_gap_abs, st.tol_gap_rel, st.tol_feas),
+            (1e-6, 1e-6, 1e-6)
+        );
+        assert!(!st.refine_always && st.refine_max_iter > 0);
+    }
+}

@@ -1,0 +1,574 @@
+//! Numeric LDL' factorisation over a fixed, precomputed sparsity pattern.
+//!
+//! The ordering, the elimination tree and the pattern of `L` are computed once, at generation
+//! time (`cassie_codegen::kkt`), and arrive here as constant index arrays ([`LdlPattern`]). The
+//! numeric factorisation is a right-looking sparse LDL' whose every loop runs over those
+//! arrays; it allocates nothing.
+//!
+//! The matrices factored are quasi-definite KKT matrices `[[P + eps I, A'], [A, -(W + eps I)]]`
+//! (in a symmetric permutation). Such a matrix has an LDL' factorisation with a diagonal `D` of
+//! known signs for *any* symmetric ordering (Vanderbei 1995), so the static ordering needs no
+//! pivoting. Pivots that come out tiny or of the wrong sign anyway (rounding, or a regularisation
+//! that was too small) are replaced by `sign * delta` ("dynamic regularisation", as in Clarabel
+//! and QDLDL-based solvers); iterative refinement against the unregularised matrix, done by the
+//! caller, removes the resulting error.
+//!
+//! Layout, all indices in the permuted ordering:
+//! - `K` (the matrix) as a value array `[diagonal (n entries); off-diagonal entries]`, the
+//!   off-diagonal entries of the upper triangle listed column-major in `k_row`/`k_col`
+//!   (`k_row < k_col`);
+//! - the factor in one value array `t = [D (n entries); L (nnz_l entries)]`, `L` the strict
+//!   lower triangle in CSC (`l_colptr`/`l_rowind`, rows ascending); off-diagonal entry `q` of `K`,
+//!   `(i, k)` with `i < k`, is `L[k, i]`, stored at `L` position `k_pos[q]`;
+//! - the right-looking schedule: eliminating column `j` (entries at local indices `0..c`, rows
+//!   `r_0 < r_1 < ...`) updates, for every pair `a <= b`, the entry `(r_b, r_a)` of the trailing
+//!   matrix, at position `upd_target[u]` of `t`, the pairs of column `j` in row-major order at
+//!   `upd_ptr[j]..upd_ptr[j + 1]`;
+//! - `sign[k]`: the expected sign of pivot `k` (+1 for primal, -1 for dual rows).
+//!
+//! The kernels are flat loops over these lists. The columns of the MPC's KKT factors are short
+//! (2.3 entries on average for the standing MPC), so nested per-column loops (an up-looking
+//! factorisation, CSC triangular solves) spend their time in mispredicted loop exits and in
+//! chains of dependent loads and stores through a work vector. With the flat kernels (and a
+//! flat residual in the caller) an interior-point iteration on that MPC went from 108 to 71 us
+//! on the development machine. The factorisation keeps one loop per column: the pivot of
+//! column `j` is final only when the updates of the columns before it are done; the updates use
+//! the unscaled column (`w = d_j l`), `t[(r_b, r_a)] -= w_a w_b / d_j`, and `L` is scaled in one
+//! pass at the end.
+
+/// The symbolic factorisation: constant index arrays (see the module documentation).
+#[derive(Debug, Clone, Copy)]
+pub struct LdlPattern<'a> {
+    pub n: usize,
+    pub k_row: &'a [usize],
+    pub k_col: &'a [usize],
+    pub k_pos: &'a [usize],
+    pub l_colptr: &'a [usize],
+    pub l_rowind: &'a [usize],
+    pub upd_ptr: &'a [usize],
+    pub upd_target: &'a [usize],
+    pub sign: &'a [i8],
+}
+
+impl LdlPattern<'_> {
+    /// Stored entries of `L` (strict lower triangle).
+    pub fn nnz_l(&self) -> usize {
+        self.l_rowind.len()
+    }
+
+    /// Length of the KKT value array (diagonal plus off-diagonal entries of the upper
+    /// triangle).
+    pub fn nnz_k(&self) -> usize {
+        self.n + self.k_row.len()
+    }
+
+    /// Position in `t = [D; L]` of the entry `(row, col)` (`row >= col`) of the factor.
+    fn t_pos(&self, row: usize, col: usize) -> Option<usize> {
+        if row == col {
+            return Some(col);
+        }
+        let (s, e) = (self.l_colptr[col], self.l_colptr[col + 1]);
+        self.l_rowind[s..e]
+            .binary_search(&row)
+            .ok()
+            .map(|k| self.n + s + k)
+    }
+
+    /// Checks the tables for internal consistency, so that a corrupt table is an error at
+    /// construction rather than an out-of-bounds panic (or a wrong answer) in the solve.
+    pub fn validate(&self) -> Result<(), String> {
+        let n = self.n;
+        let ptr_ok = |ptr: &[usize], len: usize, what: &str| {
+            if ptr.len() != n + 1 || ptr[0] != 0 || ptr[n] != len {
+                return Err(format!("{what}: pointer length/ends"));
+            }
+            if ptr.windows(2).any(|w| w[0] > w[1]) {
+                return Err(format!("{what}: pointers decreasing"));
+            }
+            Ok(())
+        };
+        ptr_ok(self.l_colptr, self.l_rowind.len(), "L")?;
+        ptr_ok(self.upd_ptr, self.upd_target.len(), "update schedule")?;
+        if self.sign.len() != n || self.sign.iter().any(|&s| s != 1 && s != -1) {
+            return Err("pivot signs".into());
+        }
+        for k in 0..n {
+            let rows = &self.l_rowind[self.l_colptr[k]..self.l_colptr[k + 1]];
+            if rows.iter().any(|&i| i <= k || i >= n) || rows.windows(2).any(|w| w[0] >= w[1]) {
+                return Err(format!(
+                    "L column {k}: rows not strictly below and ascending"
+                ));
+            }
+        }
+        let nk = self.k_row.len();
+        if self.k_col.len() != nk || self.k_pos.len() != nk {
+            return Err("K entry lists differ in length".into());
+        }
+        for q in 0..nk {
+            let (i, k) = (self.k_row[q], self.k_col[q]);
+            if i >= k || k >= n {
+                return Err(format!("K entry ({i}, {k}) not strictly upper"));
+            }
+            if q > 0 && (self.k_col[q - 1], self.k_row[q - 1]) >= (k, i) {
+                return Err("K entries not column-major without duplicates".into());
+            }
+            if self.t_pos(k, i) != Some(n + self.k_pos[q]) {
+                return Err(format!("K entry ({i}, {k}) is not mapped to L[{k}, {i}]"));
+            }
+        }
+        // Every update of column j must target the stored entry (r_b, r_a): this is also the
+        // statement that the pattern of L is closed under elimination.
+        for j in 0..n {
+            let (s, e) = (self.l_colptr[j], self.l_colptr[j + 1]);
+            let c = e - s;
+            if self.upd_ptr[j + 1] - self.upd_ptr[j] != c * (c + 1) / 2 {
+                return Err(format!("column {j}: wrong number of updates"));
+            }
+            let mut u = self.upd_ptr[j];
+            for a in 0..c {
+                for b in a..c {
+                    let (ra, rb) = (self.l_rowind[s + a], self.l_rowind[s + b]);
+                    if self.t_pos(rb, ra) != Some(self.upd_target[u]) {
+                        return Err(format!(
+                            "column {j}: update of ({rb}, {ra}) misplaced or missing from L"
+                        ));
+                    }
+                    u += 1;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Failure of the numeric factorisation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LdlError {
+    /// A pivot is not finite (non-finite matrix entries, or overflow).
+    NonFinitePivot { index: usize },
+}
+
+/// Numeric factors and work space for one pattern; built once, reused for every factorisation.
+#[derive(Debug, Clone)]
+pub struct Ldl {
+    /// `[D; L]`
+    t: Vec<f64>,
+    dinv: Vec<f64>,
+    /// Column of each entry of `L`, and the two operands (positions in `t`) of each update:
+    /// flat forms of the pattern, derived once here.
+    l_colind: Vec<usize>,
+    upd_a: Vec<usize>,
+    upd_b: Vec<usize>,
+    /// Pivots replaced by dynamic regularisation in the last factorisation.
+    pub dynamic_regularizations: usize,
+}
+
+impl Ldl {
+    /// Work space for a validated pattern.
+    pub fn new(p: &LdlPattern<'_>) -> Self {
+        let n = p.n;
+        let mut l_colind = Vec::with_capacity(p.nnz_l());
+        let mut upd_a = Vec::with_capacity(p.upd_target.len());
+        let mut upd_b = Vec::with_capacity(p.upd_target.len());
+        for j in 0..n {
+            let (s, e) = (p.l_colptr[j], p.l_colptr[j + 1]);
+            l_colind.extend(std::iter::repeat_n(j, e - s));
+            for a in s..e {
+                for b in a..e {
+                    upd_a.push(n + a);
+                    upd_b.push(n + b);
+                }
+            }
+        }
+        Self {
+            t: vec![0.0; n + p.nnz_l()],
+            dinv: vec![0.0; n],
+            l_colind,
+            upd_a,
+            upd_b,
+            dynamic_regularizations: 0,
+        }
+    }
+
+    /// Factors `K = L D L'` with `K`'s values `kval` laid out as `[diagonal; k_row/k_col
+    /// entries]`. A pivot `d` with `sign * d <= eps` becomes `sign * delta`.
+    ///
+    /// The pattern must be validated ([`LdlPattern::validate`]) and `kval.len() == p.nnz_k()`.
+    pub fn factor(
+        &mut self,
+        p: &LdlPattern<'_>,
+        kval: &[f64],
+        eps: f64,
+        delta: f64,
+    ) -> Result<(), LdlError> {
+        let n = p.n;
+        let (t, dinv) = (&mut self.t, &mut self.dinv);
+        t[..n].copy_from_slice(&kval[..n]);
+        t[n..].fill(0.0);
+        {
+            let lx = &mut t[n..];
+            for (&pos, &v) in p.k_pos.iter().zip(&kval[n..]) {
+                lx[pos] = v;
+            }
+        }
+        let mut n_reg = 0;
+        for j in 0..n {
+            let mut dj = t[j];
+            if !dj.is_finite() {
+                return Err(LdlError::NonFinitePivot { index: j });
+            }
+            let s = f64::from(p.sign[j]);
+            if s * dj <= eps {
+                dj = s * delta;
+                n_reg += 1;
+            }
+            t[j] = dj;
+            let di = 1.0 / dj;
+            dinv[j] = di;
+            let (us, ue) = (p.upd_ptr[j], p.upd_ptr[j + 1]);
+            for ((&tg, &a), &b) in p.upd_target[us..ue]
+                .iter()
+                .zip(&self.upd_a[us..ue])
+                .zip(&self.upd_b[us..ue])
+            {
+                t[tg] -= t[a] * di * t[b];
+            }
+        }
+        for (l, &j) in t[n..].iter_mut().zip(&self.l_colind) {
+            *l *= dinv[j];
+        }
+        self.dynamic_regularizations = n_reg;
+        Ok(())
+    }
+
+    /// Solves `L D L' x = b` in place (`b` in the permuted ordering).
+    pub fn solve(&self, p: &LdlPattern<'_>, b: &mut [f64]) {
+        let lx = &self.t[p.n..];
+        for ((&i, &j), &l) in p.l_rowind.iter().zip(&self.l_colind).zip(lx) {
+            b[i] -= l * b[j];
+        }
+        for (bj, &d) in b.iter_mut().zip(&self.dinv) {
+            *bj *= d;
+        }
+        for ((&i, &j), &l) in p.l_rowind.iter().zip(&self.l_colind).zip(lx).rev() {
+            b[j] -= l * b[i];
+        }
+    }
+
+    /// The pivots `D` of the last factorisation.
+    pub fn d(&self) -> &[f64] {
+        &self.t[..self.dinv.len()]
+    }
+
+    /// The values of `L` (pattern `l_colptr/l_rowind`) of the last factorisation.
+    pub fn l_values(&self) -> &[f64] {
+        &self.t[self.dinv.len()..]
+    }
+}
+
+#[cfg(test)]
+// Dense test oracles index by subscript, as the formulas do.
+#[allow(clippy::needless_range_loop)]
+mod tests {
+    use super::*;
+
+    /// A tiny deterministic generator (tests only; keeps this crate free of dev-dependencies).
+    struct Lcg(u64);
+    impl Lcg {
+        fn next(&mut self) -> f64 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((self.0 >> 11) as f64) / ((1u64 << 53) as f64)
+        }
+        fn range(&mut self, lo: f64, hi: f64) -> f64 {
+            lo + (hi - lo) * self.next()
+        }
+        fn below(&mut self, n: usize) -> usize {
+            ((self.next() * n as f64) as usize).min(n - 1)
+        }
+    }
+
+    /// An owned pattern built by brute-force symbolic elimination on a dense boolean matrix
+    /// (an oracle independent of the generator's etree-based analysis).
+    struct Owned {
+        n: usize,
+        k_row: Vec<usize>,
+        k_col: Vec<usize>,
+        k_pos: Vec<usize>,
+        l_colptr: Vec<usize>,
+        l_rowind: Vec<usize>,
+        upd_ptr: Vec<usize>,
+        upd_target: Vec<usize>,
+        sign: Vec<i8>,
+    }
+
+    impl Owned {
+        fn from_dense(a: &[Vec<f64>], sign: Vec<i8>) -> Self {
+            let n = a.len();
+            let mut nz: Vec<Vec<bool>> = (0..n)
+                .map(|i| (0..n).map(|j| i == j || a[i][j] != 0.0).collect())
+                .collect();
+            for k in 0..n {
+                for i in k + 1..n {
+                    if nz[i][k] {
+                        for j in k + 1..n {
+                            if nz[j][k] {
+                                nz[i][j] = true;
+                                nz[j][i] = true;
+                            }
+                        }
+                    }
+                }
+            }
+            let (mut k_row, mut k_col) = (vec![], vec![]);
+            for c in 0..n {
+                for r in 0..c {
+                    if a[r][c] != 0.0 {
+                        k_row.push(r);
+                        k_col.push(c);
+                    }
+                }
+            }
+            let (mut l_colptr, mut l_rowind) = (vec![0], vec![]);
+            for c in 0..n {
+                for (r, row) in nz.iter().enumerate().skip(c + 1) {
+                    if row[c] {
+                        l_rowind.push(r);
+                    }
+                }
+                l_colptr.push(l_rowind.len());
+            }
+            // Position in t = [D; L] of the stored entry (r, c), r >= c.
+            let t_pos = |r: usize, c: usize| -> usize {
+                if r == c {
+                    c
+                } else {
+                    n + (l_colptr[c]..l_colptr[c + 1])
+                        .find(|&q| l_rowind[q] == r)
+                        .unwrap()
+                }
+            };
+            let k_pos: Vec<usize> = k_row
+                .iter()
+                .zip(&k_col)
+                .map(|(&r, &c)| t_pos(c, r) - n)
+                .collect();
+            let (mut upd_ptr, mut upd_target) = (vec![0], vec![]);
+            for j in 0..n {
+                let rows = &l_rowind[l_colptr[j]..l_colptr[j + 1]];
+                for a in 0..rows.len() {
+                    for b in a..rows.len() {
+                        upd_target.push(t_pos(rows[b], rows[a]));
+                    }
+                }
+                upd_ptr.push(upd_target.len());
+            }
+            Self {
+                n,
+                k_row,
+                k_col,
+                k_pos,
+                l_colptr,
+                l_rowind,
+                upd_ptr,
+                upd_target,
+                sign,
+            }
+        }
+        fn pattern(&self) -> LdlPattern<'_> {
+            LdlPattern {
+                n: self.n,
+                k_row: &self.k_row,
+                k_col: &self.k_col,
+                k_pos: &self.k_pos,
+                l_colptr: &self.l_colptr,
+                l_rowind: &self.l_rowind,
+                upd_ptr: &self.upd_ptr,
+                upd_target: &self.upd_target,
+                sign: &self.sign,
+            }
+        }
+        fn values(&self, a: &[Vec<f64>]) -> Vec<f64> {
+            let mut v: Vec<f64> = (0..self.n).map(|i| a[i][i]).collect();
+            for (&r, &c) in self.k_row.iter().zip(&self.k_col) {
+                v.push(a[r][c]);
+            }
+            v
+        }
+    }
+
+    /// A random sparse quasi-definite matrix `[[H, B'], [B, -G]]` (H, G positive definite),
+    /// symmetrically permuted at random. Returns the dense matrix and the pivot signs.
+    fn random_quasi_definite(rng: &mut Lcg, n1: usize, n2: usize) -> (Vec<Vec<f64>>, Vec<i8>) {
+        let n = n1 + n2;
+        let mut k = vec![vec![0.0; n]; n];
+        let density = 0.15;
+        for i in 0..n1 {
+            k[i][i] = rng.range(0.5, 3.0);
+            for j in 0..i {
+                if rng.next() < density {
+                    let v = rng.range(-0.4, 0.4);
+                    k[i][j] = v;
+                    k[j][i] = v;
+                    // Keep H diagonally dominant (positive definite).
+                    k[i][i] += v.abs();
+                    k[j][j] += v.abs();
+                }
+            }
+        }
+        for i in n1..n {
+            k[i][i] = -rng.range(1e-6, 1.0);
+            for j in 0..n1 {
+                if rng.next() < density {
+                    let v = rng.range(-2.0, 2.0);
+                    k[i][j] = v;
+                    k[j][i] = v;
+                }
+            }
+        }
+        // Random permutation (Fisher-Yates).
+        let mut perm: Vec<usize> = (0..n).collect();
+        for i in (1..n).rev() {
+            perm.swap(i, rng.below(i + 1));
+        }
+        let pk: Vec<Vec<f64>> = (0..n)
+            .map(|i| (0..n).map(|j| k[perm[i]][perm[j]]).collect())
+            .collect();
+        let sign = (0..n).map(|i| if perm[i] < n1 { 1 } else { -1 }).collect();
+        (pk, sign)
+    }
+
+    /// Dense solve by Gaussian elimination with partial pivoting (the reference).
+    fn dense_solve(a: &[Vec<f64>], b: &[f64]) -> Vec<f64> {
+        let n = a.len();
+        let mut m: Vec<Vec<f64>> = a.to_vec();
+        let mut x = b.to_vec();
+        for c in 0..n {
+            let p = (c..n)
+                .max_by(|&i, &j| m[i][c].abs().total_cmp(&m[j][c].abs()))
+                .unwrap();
+            m.swap(c, p);
+            x.swap(c, p);
+            for r in c + 1..n {
+                let f = m[r][c] / m[c][c];
+                for k in c..n {
+                    m[r][k] -= f * m[c][k];
+                }
+                x[r] -= f * x[c];
+            }
+        }
+        for c in (0..n).rev() {
+            let mut s = x[c];
+            for k in c + 1..n {
+                s -= m[c][k] * x[k];
+            }
+            x[c] = s / m[c][c];
+        }
+        x
+    }
+
+    #[test]
+    fn factors_random_quasi_definite_matrices_like_a_dense_solve() {
+        let mut rng = Lcg(7);
+        for trial in 0..40 {
+            let n1 = 1 + rng.below(30);
+            let n2 = rng.below(30);
+            let (a, sign) = random_quasi_definite(&mut rng, n1, n2);
+            let o = Owned::from_dense(&a, sign.clone());
+            let p = o.pattern();
+            p.validate().unwrap();
+            let mut ldl = Ldl::new(&p);
+            ldl.factor(&p, &o.values(&a), 0.0, 1e-7).unwrap();
+            assert_eq!(ldl.dynamic_regularizations, 0, "trial {trial}");
+            // Inertia: the pivots have the signs of the blocks.
+            for (k, &d) in ldl.d().iter().enumerate() {
+                assert_eq!(d > 0.0, sign[k] > 0, "trial {trial}: pivot {k} = {d}");
+            }
+            let n = n1 + n2;
+            let b: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let mut x = b.clone();
+            ldl.solve(&p, &mut x);
+            let reference = dense_solve(&a, &b);
+            let scale = reference.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+            for i in 0..n {
+                assert!(
+                    (x[i] - reference[i]).abs() <= 1e-9 * scale,
+                    "trial {trial}: x[{i}] = {} vs {}",
+                    x[i],
+                    reference[i]
+                );
+            }
+            // Refactoring with other values over the same pattern reuses the work space.
+            let scaled: Vec<Vec<f64>> = a
+                .iter()
+                .map(|r| r.iter().map(|v| 2.0 * v).collect())
+                .collect();
+            ldl.factor(&p, &o.values(&scaled), 0.0, 1e-7).unwrap();
+            let mut x2 = b.clone();
+            ldl.solve(&p, &mut x2);
+            for i in 0..n {
+                assert!((2.0 * x2[i] - reference[i]).abs() <= 1e-9 * scale);
+            }
+        }
+    }
+
+    #[test]
+    fn wrong_sign_and_tiny_pivots_are_regularised() {
+        // [[1, 1], [1, 0]] with signs (+, -): the second pivot is -1 (fine). With signs (+, +)
+        // it is wrong-signed and replaced; with a zero first pivot it is tiny.
+        let a = vec![vec![0.0, 1.0], vec![1.0, 0.0]];
+        let o = Owned::from_dense(&a, vec![1, -1]);
+        let p = o.pattern();
+        let mut ldl = Ldl::new(&p);
+        ldl.factor(&p, &o.values(&a), 1e-13, 1e-7).unwrap();
+        assert_eq!(ldl.dynamic_regularizations, 1);
+        assert_eq!(ldl.d()[0], 1e-7);
+        assert!(ldl.d()[1] < 0.0);
+        let mut bad = o.values(&a);
+        bad[0] = f64::NAN;
+        assert_eq!(
+            ldl.factor(&p, &bad, 1e-13, 1e-7),
+            Err(LdlError::NonFinitePivot { index: 0 })
+        );
+        // The work vector was left clean: a valid factorisation still works.
+        ldl.factor(&p, &o.values(&a), 1e-13, 1e-7).unwrap();
+        assert_eq!(ldl.dynamic_regularizations, 1);
+    }
+
+    #[test]
+    fn validation_rejects_corrupt_tables() {
+        let a = vec![
+            vec![2.0, 1.0, 0.0],
+            vec![1.0, 2.0, 1.0],
+            vec![0.0, 1.0, -2.0],
+        ];
+        let o = Owned::from_dense(&a, vec![1, 1, -1]);
+        o.pattern().validate().unwrap();
+        let mut bad = o.pattern();
+        let pos: Vec<usize> = o.upd_target.iter().map(|&p| p + 1).collect();
+        bad.upd_target = &pos;
+        assert!(bad.validate().is_err());
+        let mut bad = o.pattern();
+        let sign = [1i8, 0, -1];
+        bad.sign = &sign;
+        assert!(bad.validate().is_err());
+        // A pattern of L missing fill is rejected: eliminating the hub of an arrow matrix
+        // fills (2, 1).
+        let arrow = vec![
+            vec![2.0, 1.0, 1.0],
+            vec![1.0, 2.0, 0.0],
+            vec![1.0, 0.0, -2.0],
+        ];
+        let o = Owned::from_dense(&arrow, vec![1, 1, -1]);
+        o.pattern().validate().unwrap();
+        assert_eq!(o.l_rowind, [1, 2, 2]);
+        let mut bad = o.pattern();
+        bad.l_colptr = &[0, 2, 2, 2];
+        bad.l_rowind = &[1, 2];
+        bad.upd_ptr = &[0, 3, 3, 3];
+        bad.upd_target = &[1, 5, 2];
+        assert!(bad.validate().is_err());
+    }
+}

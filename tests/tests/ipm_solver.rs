@@ -1,0 +1,860 @@
+//! The interior-point solver over generation-time KKT tables (`cassie_support::ipm`) agrees
+//! with Clarabel on the generated MPC instances and on every public benchmark instance in
+//! `../shared/qp-benchmarks`, reports infeasible instances as such, and allocates nothing.
+//!
+//! Accuracy is measured on the original data, for both solvers, as
+//! - relative objective difference `|f - f_clarabel| / max(1, |f_clarabel|) <= 1e-6`;
+//! - primal residual: equality residual and inequality violation `<= 1e-6 max(1, |b|_inf)`
+//!   (the benchmark families have `|h|` up to 100; the MPC's `b` is O(1), so there it is
+//!   absolute);
+//! - duality gap `|x'Px + q'x + b'z| / max(1, |f|) <= 1e-6` (primal minus dual objective);
+//! - and, for completeness, stationarity `|Px + q + A'z|_inf <= 1e-6 max(1, scale)` with `scale`
+//!   the largest of `|Px|, |q|, |A'z|`, and multipliers of inequality rows `>= -1e-9`.
+//!
+//! Both solvers stop at 1e-8 (relative feasibility, absolute or relative gap).
+
+// Index loops mirror the formulation's subscripts.
+#![allow(clippy::needless_range_loop)]
+
+use cassie_codegen::kkt::{
+    KktSymbolic, Ordering, QpPattern, dense_values, leak_dense_structure, reduced_form_stats,
+};
+use cassie_generated::mpc::{Input, Mpc, STAND};
+use cassie_support::clarabel_backend::Limits;
+use cassie_support::ipm::{IpmSettings, IpmSolver, KktTables};
+use cassie_support::mpc::{StanceSide, VariantKind};
+use cassie_support::{ClarabelQp, Halfspace, QpStructure, QpValues, SolveStatus, Tunable};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::path::Path;
+use std::sync::atomic::{AtomicUsize, Ordering as AtomicOrdering};
+
+const INPUTS_PER_INSTANCE: usize = 6;
+
+fn instances() -> Vec<&'static Mpc> {
+    std::iter::once(STAND)
+        .chain(cassie_generated::mpc::step::INSTANCES.iter().copied())
+        .collect()
+}
+
+/// The generated KKT tables of an instance (`generated/src/mpc/<spec>_solver.rs`).
+fn generated_tables(mpc: &Mpc) -> &'static KktTables {
+    cassie_generated::mpc::solver_tables(mpc)
+        .unwrap_or_else(|| panic!("{}: no generated solver tables", mpc.structure.name))
+}
+
+/// KKT tables analysed at run time from a structure (benchmark families, random QPs).
+fn tables_of(s: &'static QpStructure) -> &'static KktTables {
+    KktSymbolic::analyse(&QpPattern::of(s))
+        .unwrap_or_else(|e| panic!("{}: {e}", s.name))
+        .leak(s.name)
+}
+
+/// A plausible, feasible scenario (as in `mpc_kkt.rs`): the CoM near the support, a walking or
+/// standing reference, step references of the right lateral sign, obstacles whose half-spaces
+/// pass near the CoM (some cut through it, so avoidance slacks are active), tunable weights
+/// log-uniform in [1, 5000].
+fn scenario(mpc: &Mpc, rng: &mut ChaCha8Rng) -> Input {
+    let mut i = mpc.default_input();
+    mpc.set_first_dt(&mut i, rng.random_range(0.005..=mpc.dt_s));
+    let mut u = |lo: f64, hi: f64| rng.random_range(lo..hi);
+    let p0 = [u(-0.3, 0.3), u(-0.3, 0.3)];
+    let v0 = [u(-0.4, 0.4), u(-0.3, 0.3)];
+    i.x0 = [p0[0], v0[0], p0[1], v0[1]];
+    i.foot = [p0[0] + u(-0.05, 0.05), p0[1] + u(-0.1, 0.1)];
+    let v_cmd = [u(-0.5, 0.5), u(-0.2, 0.2)];
+    for (k, r) in i.com_ref.iter_mut().enumerate() {
+        let t = k as f64 * mpc.dt_s;
+        *r = [
+            p0[0] + v_cmd[0] * t,
+            v_cmd[0],
+            p0[1] + v_cmd[1] * t,
+            v_cmd[1],
+        ];
+    }
+    let width = u(0.15, 0.3);
+    let stance_left = matches!(
+        mpc.kind,
+        VariantKind::Step {
+            stance: StanceSide::Left,
+            ..
+        }
+    );
+    for (j, s) in i.step_ref.iter_mut().enumerate() {
+        let places_right = (j % 2 == 0) == stance_left;
+        let dy = if places_right { -width } else { width };
+        *s = [v_cmd[0] * mpc.step_period_s, dy];
+    }
+    for obs in &mut i.obstacles {
+        let active = u(0.0, 1.0) < 0.8;
+        let th = u(-std::f64::consts::PI, std::f64::consts::PI);
+        let dist = u(0.2, 0.8);
+        let radius = u(0.3, 0.6);
+        let c = [p0[0] + dist * th.cos(), p0[1] + dist * th.sin()];
+        let vel = [u(-0.5, 0.5), u(-0.5, 0.5)];
+        for (k, h) in obs.iter_mut().enumerate() {
+            if !active || k == 0 {
+                *h = Halfspace::default();
+                continue;
+            }
+            let t = k as f64 * mpc.dt_s;
+            let ck = [c[0] + vel[0] * t, c[1] + vel[1] * t];
+            let d = [p0[0] - ck[0], p0[1] - ck[1]];
+            let nd = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            let n = [d[0] / nd, d[1] / nd];
+            let inter = [ck[0] + radius * n[0], ck[1] + radius * n[1]];
+            *h = Halfspace {
+                normal: n,
+                offset: n[0] * inter[0] + n[1] * inter[1],
+            };
+        }
+    }
+    let t = |x| mpc.is_tunable(x);
+    let mut lw = || 5000f64.powf(u(0.0, 1.0));
+    let w = &mut i.weights;
+    let [sx, sy] = &mut w.step_length;
+    for (on, dst) in [
+        (t(Tunable::TargetPosition), &mut w.target_position),
+        (t(Tunable::TargetVelocity), &mut w.target_velocity),
+        (t(Tunable::CopTracking), &mut w.cop_tracking),
+        (t(Tunable::CopSlack), &mut w.cop_slack),
+        (t(Tunable::AvoidanceSlack), &mut w.avoidance_slack),
+        (t(Tunable::StepLength), sx),
+        (t(Tunable::StepLength), sy),
+        (t(Tunable::CrossStepSlack), &mut w.cross_step_slack),
+    ] {
+        if on {
+            *dst = lw();
+        }
+    }
+    let mut u = |lo: f64, hi: f64| rng.random_range(lo..hi);
+    if t(Tunable::UOff) {
+        i.u_off = [u(0.0, 0.2), u(0.0, 0.2)];
+    }
+    if t(Tunable::CrossMinWidth) {
+        i.cross_min_width = u(0.05, 0.15);
+    }
+    i
+}
+
+fn inf_norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// Optimality measures of `(x, z)` on the original data.
+#[derive(Debug, Clone, Copy)]
+struct Quality {
+    objective: f64,
+    primal: f64,
+    gap: f64,
+    stationarity: f64,
+    min_z: f64,
+}
+
+fn quality(s: &QpStructure, v: &QpValues, x: &[f64], z: &[f64]) -> Quality {
+    let mut px = vec![0.0; s.n];
+    let mut ax = vec![0.0; s.m];
+    let mut atz = vec![0.0; s.n];
+    for c in 0..s.n {
+        for e in s.p_colptr[c]..s.p_colptr[c + 1] {
+            let r = s.p_rowval[e];
+            px[r] += v.p[e] * x[c];
+            if r != c {
+                px[c] += v.p[e] * x[r];
+            }
+        }
+        for e in s.a_colptr[c]..s.a_colptr[c + 1] {
+            let r = s.a_rowval[e];
+            ax[r] += v.a[e] * x[c];
+            atz[c] += v.a[e] * z[r];
+        }
+    }
+    let xpx: f64 = (0..s.n).map(|i| x[i] * px[i]).sum();
+    let qx: f64 = (0..s.n).map(|i| v.q[i] * x[i]).sum();
+    let bz: f64 = (0..s.m).map(|i| v.b[i] * z[i]).sum();
+    let objective = 0.5 * xpx + qx;
+    let mut primal: f64 = 0.0;
+    let mut min_z = f64::INFINITY;
+    for i in 0..s.m {
+        let r = ax[i] - v.b[i];
+        if i < s.n_eq {
+            primal = primal.max(r.abs());
+        } else {
+            primal = primal.max(r);
+            min_z = min_z.min(z[i]);
+        }
+    }
+    let stat: Vec<f64> = (0..s.n).map(|i| px[i] + v.q[i] + atz[i]).collect();
+    let scale = inf_norm(&px).max(inf_norm(&v.q)).max(inf_norm(&atz));
+    Quality {
+        objective,
+        primal: primal / inf_norm(&v.b).max(1.0),
+        gap: (xpx + qx + bz).abs() / objective.abs().max(1.0),
+        stationarity: inf_norm(&stat) / scale.max(1.0),
+        min_z,
+    }
+}
+
+/// Checks one instance: both solvers solved, the IPM's solution meets every bound, and the
+/// objectives agree. Returns (ipm iterations, clarabel iterations, quality of the IPM).
+fn compare(
+    tag: &str,
+    s: &QpStructure,
+    v: &QpValues,
+    ipm: &mut IpmSolver,
+    clarabel: &mut ClarabelQp,
+    failures: &mut Vec<String>,
+) -> (u32, u32, Quality, f64) {
+    let ci = clarabel.solve(v).unwrap();
+    let ii = ipm.solve(v).unwrap();
+    let qc = quality(s, v, clarabel.x(), clarabel.z());
+    let qi = quality(s, v, ipm.x(), ipm.z());
+    let rel_obj = (qi.objective - qc.objective).abs() / qc.objective.abs().max(1.0);
+    let mut check = |ok: bool, what: String| {
+        if !ok {
+            failures.push(format!("{tag}: {what}"));
+        }
+    };
+    check(
+        ci.status == SolveStatus::Solved,
+        format!("Clarabel status {:?}", ci.status),
+    );
+    check(
+        ii.status == SolveStatus::Solved,
+        format!(
+            "IPM status {:?} after {} iterations",
+            ii.status, ii.iterations
+        ),
+    );
+    check(
+        rel_obj <= 1e-6,
+        format!(
+            "objective {} vs Clarabel's {} (rel {rel_obj:.2e})",
+            qi.objective, qc.objective
+        ),
+    );
+    check(
+        qi.primal <= 1e-6,
+        format!("primal residual {:.2e}", qi.primal),
+    );
+    check(qi.gap <= 1e-6, format!("duality gap {:.2e}", qi.gap));
+    check(
+        qi.stationarity <= 1e-6,
+        format!("stationarity {:.2e}", qi.stationarity),
+    );
+    check(
+        qi.min_z >= -1e-9,
+        format!("multiplier {:.2e} < 0", qi.min_z),
+    );
+    check(
+        (ii.objective - qi.objective).abs() <= 1e-9 * qi.objective.abs().max(1.0),
+        format!("reported objective {} != {}", ii.objective, qi.objective),
+    );
+    (ii.iterations, ci.iterations, qi, rel_obj)
+}
+
+/// Worst values over a set of solves, for the printed report.
+#[derive(Default)]
+struct Worst {
+    rel_obj: f64,
+    primal: f64,
+    gap: f64,
+    stationarity: f64,
+    ipm_iters: Vec<u32>,
+    clarabel_iters: Vec<u32>,
+}
+
+impl Worst {
+    fn add(&mut self, (ii, ci, q, rel): (u32, u32, Quality, f64)) {
+        self.rel_obj = self.rel_obj.max(rel);
+        self.primal = self.primal.max(q.primal);
+        self.gap = self.gap.max(q.gap);
+        self.stationarity = self.stationarity.max(q.stationarity);
+        self.ipm_iters.push(ii);
+        self.clarabel_iters.push(ci);
+    }
+    fn report(&mut self, what: &str) {
+        let stats = |v: &mut Vec<u32>| {
+            v.sort_unstable();
+            (v[0], v[v.len() / 2], v[v.len() - 1])
+        };
+        let (a, b, c) = stats(&mut self.ipm_iters);
+        let (d, e, f) = stats(&mut self.clarabel_iters);
+        println!(
+            "{what}: {} solves; iterations IPM min/median/max {a}/{b}/{c}, Clarabel {d}/{e}/{f}; \
+             worst rel. objective diff {:.1e}, primal {:.1e}, gap {:.1e}, stationarity {:.1e}",
+            self.ipm_iters.len(),
+            self.rel_obj,
+            self.primal,
+            self.gap,
+            self.stationarity
+        );
+    }
+}
+
+#[test]
+fn ordering_beats_natural_order_on_every_mpc_instance() {
+    for mpc in instances() {
+        let s = &mpc.structure;
+        let pat = QpPattern::of(s);
+        let chosen = KktSymbolic::analyse(&pat).unwrap();
+        let natural = KktSymbolic::with_ordering(&pat, Ordering::Natural).unwrap();
+        assert!(chosen.nnz_l() <= natural.nnz_l() && chosen.cost() <= natural.cost());
+        let (nr, lr, fr) = reduced_form_stats(&pat);
+        println!(
+            "{:>18}: n {} m {} KKT {} | {}: nnz(L) {} flops {} | natural: nnz(L) {} | \
+             reduced form: dim {nr} nnz(L) {lr} flops {fr}",
+            s.name,
+            s.n,
+            s.m,
+            s.n + s.m,
+            chosen.ordering.name(),
+            chosen.nnz_l(),
+            chosen.factor_flops(),
+            natural.nnz_l()
+        );
+    }
+}
+
+#[test]
+fn matches_clarabel_on_the_mpc_instances() {
+    let mut failures = Vec::new();
+    let mut worst = Worst::default();
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let mut rng = ChaCha8Rng::seed_from_u64(4242 + ii as u64);
+        let first = scenario(mpc, &mut rng);
+        let mut values = mpc.values(&first);
+        let mut clarabel = ClarabelQp::new(s, &values, Limits::default()).unwrap();
+        let mut ipm = IpmSolver::new(s, generated_tables(mpc)).unwrap();
+        for trial in 0..INPUTS_PER_INSTANCE {
+            if trial > 0 {
+                (mpc.update)(&scenario(mpc, &mut rng), &mut values);
+            }
+            let tag = format!("{} trial {trial}", s.name);
+            worst.add(compare(
+                &tag,
+                s,
+                &values,
+                &mut ipm,
+                &mut clarabel,
+                &mut failures,
+            ));
+        }
+    }
+    worst.report("MPC instances");
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// One benchmark instance: `min 0.5 x'Px + q'x  s.t.  G x <= h` with dense `P`, `G`.
+struct Bench {
+    name: String,
+    p: Vec<Vec<f64>>,
+    q: Vec<f64>,
+    g: Vec<Vec<f64>>,
+    h: Vec<f64>,
+}
+
+fn benchmark_families() -> Vec<(String, Vec<Bench>)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/qp-benchmarks");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 30, "expected the 30 benchmark instances");
+    let mut families: Vec<(String, Vec<Bench>)> = Vec::new();
+    for f in files {
+        let j: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
+        let mat = |k: &str| -> Vec<Vec<f64>> {
+            j[k].as_array()
+                .unwrap()
+                .iter()
+                .map(|r| {
+                    r.as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|v| v.as_f64().unwrap())
+                        .collect()
+                })
+                .collect()
+        };
+        let vec = |k: &str| -> Vec<f64> {
+            j[k].as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        };
+        let name = j["name"].as_str().unwrap().to_string();
+        let family = name
+            .trim_end_matches(|c: char| c.is_ascii_digit())
+            .to_string();
+        let b = Bench {
+            name,
+            p: mat("P"),
+            q: vec("q"),
+            g: mat("G"),
+            h: vec("h"),
+        };
+        match families.iter_mut().find(|(n, _)| *n == family) {
+            Some((_, v)) => v.push(b),
+            None => families.push((family, vec![b])),
+        }
+    }
+    families
+}
+
+/// The family's structure (union pattern of its instances) and tables, analysed at run time.
+fn family_solver(family: &str, inst: &[Bench]) -> (&'static QpStructure, &'static KktTables) {
+    let ps: Vec<&[Vec<f64>]> = inst.iter().map(|b| b.p.as_slice()).collect();
+    let gs: Vec<&[Vec<f64>]> = inst.iter().map(|b| b.g.as_slice()).collect();
+    let s = leak_dense_structure(family, 0, &ps, &gs).unwrap();
+    (s, tables_of(s))
+}
+
+#[test]
+fn matches_clarabel_on_every_benchmark_instance() {
+    let mut failures = Vec::new();
+    let mut total = 0;
+    for (family, inst) in benchmark_families() {
+        let (s, tables) = family_solver(&family, &inst);
+        println!(
+            "{family}: n {} m {} nnz(P) {} nnz(G) {}; KKT {}: nnz(L) {}",
+            s.n,
+            s.m,
+            s.p_nnz(),
+            s.a_nnz(),
+            tables.ordering,
+            tables.ldl.nnz_l()
+        );
+        let v0 = dense_values(s, &inst[0].p, &inst[0].q, &inst[0].g, &inst[0].h).unwrap();
+        let mut clarabel = ClarabelQp::new(s, &v0, Limits::default()).unwrap();
+        let mut ipm = IpmSolver::new(s, tables).unwrap();
+        let mut worst = Worst::default();
+        for b in &inst {
+            let v = dense_values(s, &b.p, &b.q, &b.g, &b.h).unwrap();
+            worst.add(compare(
+                &b.name,
+                s,
+                &v,
+                &mut ipm,
+                &mut clarabel,
+                &mut failures,
+            ));
+            total += 1;
+        }
+        worst.report(&family);
+    }
+    assert_eq!(total, 30);
+    assert!(
+        failures.is_empty(),
+        "{} failures:\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+#[test]
+fn contradictory_bounds_are_reported_primal_infeasible() {
+    // MPC: make a reachability pair contradictory, |u - p| <= r becomes u - p <= r1 and
+    // p - u <= -r1 - c (c > 0).
+    let mut rng = ChaCha8Rng::seed_from_u64(99);
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let mut ipm = IpmSolver::new(s, generated_tables(mpc)).unwrap();
+        let upper: Vec<usize> = (0..s.m)
+            .filter(|&r| {
+                s.row_names[r].starts_with("reachability.") && s.row_names[r].contains(".upper[")
+            })
+            .collect();
+        assert!(!upper.is_empty());
+        for trial in 0..2 {
+            let mut values = mpc.values(&scenario(mpc, &mut rng));
+            let row = upper[rng.random_range(0..upper.len())];
+            let lower = row + 1;
+            assert_eq!(
+                s.row_names[lower],
+                s.row_names[row].replace(".upper[", ".lower["),
+                "reachability rows come in upper/lower pairs"
+            );
+            let r1 = rng.random_range(-0.5..0.5);
+            values.b[row] = r1;
+            values.b[lower] = -r1 - rng.random_range(1e-3..0.5);
+            let info = ipm.solve(&values).unwrap();
+            assert_eq!(
+                info.status,
+                SolveStatus::PrimalInfeasible,
+                "{} (instance {ii}) trial {trial}: row {}",
+                s.name,
+                s.row_names[row]
+            );
+            assert!(
+                ipm.infeasible_constraints()
+                    .contains(&"constraints.reachability"),
+                "{}: certificate names {:?}",
+                s.name,
+                ipm.infeasible_constraints()
+            );
+        }
+    }
+    // Benchmark families: a pair of opposite rows of G with h_i + h_j < 0.
+    for (family, inst) in benchmark_families() {
+        let (s, tables) = family_solver(&family, &inst);
+        let mut ipm = IpmSolver::new(s, tables).unwrap();
+        let g = &inst[0].g;
+        let pairs: Vec<(usize, usize)> = (0..s.m)
+            .flat_map(|i| (i + 1..s.m).map(move |j| (i, j)))
+            .filter(|&(i, j)| {
+                (0..s.n).all(|c| g[i][c] == -g[j][c]) && g[i].iter().any(|&x| x != 0.0)
+            })
+            .collect();
+        assert!(!pairs.is_empty(), "{family}: no opposite rows");
+        for b in inst.iter().take(3) {
+            let (i, j) = pairs[rng.random_range(0..pairs.len())];
+            let mut h = b.h.clone();
+            h[i] = rng.random_range(-1.0..1.0);
+            h[j] = -h[i] - rng.random_range(1e-3..1.0);
+            let v = dense_values(s, &b.p, &b.q, &b.g, &h).unwrap();
+            let info = ipm.solve(&v).unwrap();
+            assert_eq!(info.status, SolveStatus::PrimalInfeasible, "{}", b.name);
+        }
+    }
+    // Random small QPs with a contradictory box on one variable.
+    for trial in 0..20 {
+        let n = rng.random_range(2..8);
+        let m = rng.random_range(2..10);
+        let f: Vec<Vec<f64>> = (0..n)
+            .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
+            .collect();
+        let p: Vec<Vec<f64>> = (0..n)
+            .map(|i| {
+                (0..n)
+                    .map(|j| (0..n).map(|k| f[k][i] * f[k][j]).sum())
+                    .collect()
+            })
+            .collect();
+        let mut g: Vec<Vec<f64>> = (0..m)
+            .map(|_| (0..n).map(|_| rng.random_range(-1.0..1.0)).collect())
+            .collect();
+        let mut h: Vec<f64> = (0..m).map(|_| rng.random_range(0.1..2.0)).collect();
+        let k = rng.random_range(0..n);
+        let mut e = vec![0.0; n];
+        e[k] = 1.0;
+        g.push(e.clone());
+        e[k] = -1.0;
+        g.push(e);
+        let lo = rng.random_range(-2.0..2.0);
+        h.push(lo - rng.random_range(1e-2..1.0)); // x_k <= lo - c
+        h.push(-lo); // x_k >= lo
+        let q: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
+        let s = leak_dense_structure(&format!("random{trial}"), 0, &[&p], &[&g]).unwrap();
+        let mut ipm = IpmSolver::new(s, tables_of(s)).unwrap();
+        let v = dense_values(s, &p, &q, &g, &h).unwrap();
+        let info = ipm.solve(&v).unwrap();
+        assert_eq!(info.status, SolveStatus::PrimalInfeasible, "trial {trial}");
+        // The certificate: A'z ~ 0, b'z < 0, z >= 0.
+        let z = ipm.z();
+        let bz: f64 = (0..s.m).map(|i| v.b[i] * z[i]).sum();
+        assert!(bz < 0.0 && z.iter().all(|&zi| zi >= -1e-9), "trial {trial}");
+        // And an equality-constrained variant: x_k = lo fixed, x_k <= lo - c.
+        let s_eq =
+            leak_dense_structure(&format!("random_eq{trial}"), 1, &[&p], &[&g[m..]]).unwrap();
+        let mut ipm = IpmSolver::new(s_eq, tables_of(s_eq)).unwrap();
+        let mut geq = g[m..].to_vec();
+        geq.swap(0, 1);
+        let v = dense_values(s_eq, &p, &q, &geq, &[-lo, lo - 0.1]).unwrap();
+        let info = ipm.solve(&v).unwrap();
+        assert_eq!(
+            info.status,
+            SolveStatus::PrimalInfeasible,
+            "eq trial {trial}"
+        );
+    }
+}
+
+#[test]
+fn unbounded_problems_are_reported_dual_infeasible() {
+    // min x0^2 - x1 s.t. x0 <= 1, x0 + ... (x1 unbounded above, no row limits it).
+    let p = vec![vec![2.0, 0.0], vec![0.0, 0.0]];
+    let g = vec![vec![1.0, 0.0], vec![-1.0, 0.0], vec![0.0, -1.0]];
+    let s = leak_dense_structure("unbounded", 0, &[&p], &[&g]).unwrap();
+    let mut ipm = IpmSolver::new(s, tables_of(s)).unwrap();
+    let v = dense_values(s, &p, &[0.0, -1.0], &g, &[1.0, 1.0, 0.0]).unwrap();
+    let info = ipm.solve(&v).unwrap();
+    assert_eq!(info.status, SolveStatus::DualInfeasible);
+    // Certificate: P x = 0, A x <= 0, q'x < 0.
+    let x = ipm.x();
+    assert!(x[1] > 0.0 && x[0].abs() <= 1e-6 * x[1]);
+}
+
+#[test]
+fn generated_tables_are_the_analysis_of_their_structure() {
+    for mpc in instances() {
+        let s = &mpc.structure;
+        let t = generated_tables(mpc);
+        t.validate(s).unwrap();
+        let sym = KktSymbolic::analyse(&QpPattern::of(s)).unwrap();
+        assert_eq!(t.qp_name, s.name);
+        assert_eq!(t.ordering, sym.ordering.name());
+        assert_eq!(t.perm, sym.perm, "{}", s.name);
+        assert_eq!(t.ldl.l_rowind, sym.l_rowind, "{}", s.name);
+        assert_eq!(t.ldl.upd_target, sym.upd_target, "{}", s.name);
+        assert_eq!(t.ldl.k_pos, sym.k_pos, "{}", s.name);
+        assert_eq!((t.p_map, t.a_map), (&sym.p_map[..], &sym.a_map[..]));
+    }
+}
+
+#[test]
+fn tables_of_another_structure_are_rejected() {
+    let stand = &STAND.structure;
+    let step = cassie_generated::mpc::step::INSTANCES[0];
+    let err = IpmSolver::new(stand, generated_tables(step)).unwrap_err();
+    assert!(err.to_string().contains("tables"), "{err}");
+    let values = STAND.values(&STAND.default_input());
+    let mut ipm = IpmSolver::new(stand, generated_tables(STAND)).unwrap();
+    let mut bad = values.clone();
+    bad.q[3] = f64::NAN;
+    assert!(ipm.solve(&bad).is_err());
+    assert_eq!(ipm.solve(&values).unwrap().status, SolveStatus::Solved);
+}
+
+// ---- allocation counting (same instrument as no_alloc.rs) ----
+
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+}
+
+fn note() {
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        ALLOCATIONS.fetch_add(1, AtomicOrdering::Relaxed);
+    }
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        note();
+        unsafe { System.dealloc(ptr, layout) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+fn allocations_in(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(AtomicOrdering::Relaxed);
+    COUNTING.with(|c| c.set(true));
+    f();
+    COUNTING.with(|c| c.set(false));
+    ALLOCATIONS.load(AtomicOrdering::Relaxed) - before
+}
+
+#[test]
+fn the_solve_allocates_nothing() {
+    let n = allocations_in(|| {
+        let v: Vec<u64> = Vec::with_capacity(16);
+        std::hint::black_box(&v);
+    });
+    assert!(
+        n >= 1,
+        "the counting allocator saw {n} allocations of a Vec"
+    );
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for mpc in instances() {
+        let s = &mpc.structure;
+        let mut ipm = IpmSolver::new(s, generated_tables(mpc)).unwrap();
+        let a = mpc.values(&scenario(mpc, &mut rng));
+        let mut b = mpc.values(&scenario(mpc, &mut rng));
+        // An infeasible variant exercises the other exits.
+        b.b[s.m - 1] = -1e3;
+        b.b[s.m - 2] = -1e3;
+        let mut statuses = Vec::with_capacity(3);
+        let count = allocations_in(|| {
+            for v in [&a, &b] {
+                let info = ipm.solve(v).unwrap();
+                statuses.push(info.status);
+            }
+        });
+        assert_eq!(count, 0, "{}: solve made {count} heap allocations", s.name);
+        assert_eq!(statuses[0], SolveStatus::Solved, "{}", s.name);
+        // And with iterative refinement on every solve.
+        ipm.set_settings(IpmSettings {
+            refine_always: true,
+            ..IpmSettings::default()
+        });
+        let count = allocations_in(|| {
+            let info = ipm.solve(&a).unwrap();
+            statuses.push(info.status);
+        });
+        assert_eq!(
+            count, 0,
+            "{}: refined solve allocated {count} times",
+            s.name
+        );
+        assert!(ipm.stats().refine_steps > 0);
+    }
+}
+
+/// Median wall time of the STAND QP over repeated solves, IPM vs Clarabel, printed (no timed
+/// assertion). 1000 solves in an optimised build (`--release`), a few otherwise.
+#[test]
+fn timing_of_the_stand_qp() {
+    let solves = if cfg!(debug_assertions) { 20 } else { 1000 };
+    let s = &STAND.structure;
+    let mut rng = ChaCha8Rng::seed_from_u64(77);
+    let inputs: Vec<QpValues> = (0..50)
+        .map(|_| STAND.values(&scenario(STAND, &mut rng)))
+        .collect();
+    let mut ipm = IpmSolver::new(s, generated_tables(STAND)).unwrap();
+    let mut clarabel = ClarabelQp::new(s, &inputs[0], Limits::default()).unwrap();
+    let (mut ti, mut tc, mut iters) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..solves {
+        let v = &inputs[k % inputs.len()];
+        let t = std::time::Instant::now();
+        let info = ipm.solve(v).unwrap();
+        ti.push(t.elapsed().as_secs_f64());
+        iters.push(info.iterations);
+        let t = std::time::Instant::now();
+        clarabel.solve(v).unwrap();
+        tc.push(t.elapsed().as_secs_f64());
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        (v[v.len() / 2], v[v.len() * 95 / 100])
+    };
+    let ((mi, pi), (mc, pc)) = (med(&mut ti), med(&mut tc));
+    iters.sort_unstable();
+    println!(
+        "STAND QP, {solves} solves ({} build): IPM median {:.1} us (p95 {:.1} us, median {} \
+         iterations), Clarabel median {:.1} us (p95 {:.1} us); ratio {:.1}x",
+        if cfg!(debug_assertions) {
+            "test profile"
+        } else {
+            "release"
+        },
+        mi * 1e6,
+        pi * 1e6,
+        iters[iters.len() / 2],
+        mc * 1e6,
+        pc * 1e6,
+        mc / mi
+    );
+}
+
+/// Every MPC and benchmark instance under other settings: with refinement always on
+/// (Clarabel's policy), and with a regularisation too small to go unrefined (1e-11: without
+/// refinement four instances miss the tolerances), where the solver must switch refinement on
+/// by itself. Returns how many solves switched.
+fn all_instances_with(st: IpmSettings) -> (Vec<String>, usize) {
+    let mut failures = Vec::new();
+    let mut switched = 0;
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let mut rng = ChaCha8Rng::seed_from_u64(4242 + ii as u64);
+        let mut values = mpc.values(&scenario(mpc, &mut rng));
+        let mut clarabel = ClarabelQp::new(s, &values, Limits::default()).unwrap();
+        let mut ipm = IpmSolver::with_settings(s, generated_tables(mpc), st).unwrap();
+        for trial in 0..INPUTS_PER_INSTANCE {
+            if trial > 0 {
+                (mpc.update)(&scenario(mpc, &mut rng), &mut values);
+            }
+            let tag = format!("{} trial {trial}", s.name);
+            compare(&tag, s, &values, &mut ipm, &mut clarabel, &mut failures);
+            switched += usize::from(ipm.stats().refined);
+        }
+    }
+    for (family, inst) in benchmark_families() {
+        let (s, tables) = family_solver(&family, &inst);
+        let v0 = dense_values(s, &inst[0].p, &inst[0].q, &inst[0].g, &inst[0].h).unwrap();
+        let mut clarabel = ClarabelQp::new(s, &v0, Limits::default()).unwrap();
+        let mut ipm = IpmSolver::with_settings(s, tables, st).unwrap();
+        for b in &inst {
+            let v = dense_values(s, &b.p, &b.q, &b.g, &b.h).unwrap();
+            compare(&b.name, s, &v, &mut ipm, &mut clarabel, &mut failures);
+            switched += usize::from(ipm.stats().refined);
+        }
+    }
+    (failures, switched)
+}
+
+#[test]
+fn refinement_is_switched_on_when_an_iteration_fails() {
+    let (failures, switched) = all_instances_with(IpmSettings {
+        static_reg: 1e-11,
+        ..IpmSettings::default()
+    });
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(
+        switched > 0,
+        "no solve needed refinement: the test lost its point"
+    );
+    let (failures, switched) = all_instances_with(IpmSettings {
+        refine_always: true,
+        ..IpmSettings::default()
+    });
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert_eq!(switched, 84);
+}
+
+#[test]
+fn iteration_cap_and_time_budget_are_typed_outcomes() {
+    let s = &STAND.structure;
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    let values = STAND.values(&scenario(STAND, &mut rng));
+    let limits = |max_iter, time_limit_s| Limits {
+        max_iter,
+        time_limit_s,
+        tol: 1e-8,
+    };
+    let mut ipm =
+        IpmSolver::with_limits(s, generated_tables(STAND), limits(3, f64::INFINITY)).unwrap();
+    let info = ipm.solve(&values).unwrap();
+    assert_eq!(
+        (info.status, info.iterations),
+        (SolveStatus::MaxIterations, 3)
+    );
+    ipm.set_settings(limits(100, 0.0).into());
+    let info = ipm.solve(&values).unwrap();
+    assert_eq!((info.status, info.iterations), (SolveStatus::TimeLimit, 0));
+    // A gap tolerance no iterate meets (the gap can reach exactly 0), but the reduced one:
+    // AlmostSolved at the iteration cap.
+    let mut st: IpmSettings = limits(100, f64::INFINITY).into();
+    st.tol_gap_abs = -1.0;
+    st.tol_gap_rel = -1.0;
+    st.max_iter = 30;
+    ipm.set_settings(st);
+    let info = ipm.solve(&values).unwrap();
+    assert_eq!(
+        info.status,
+        SolveStatus::AlmostSolved,
+        "{info:?} {:?}",
+        ipm.stats()
+    );
+    ipm.set_settings(IpmSettings::default());
+    assert_eq!(ipm.solve(&values).unwrap().status, SolveStatus::Solved);
+}
