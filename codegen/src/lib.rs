@@ -12,6 +12,7 @@ pub mod kkt; // issue 4: KKT ordering + symbolic LDL' of the IPM solver
 pub mod mpc;
 pub mod poly;
 pub mod qp;
+pub mod qp_family;
 pub mod spec;
 pub mod symbolic;
 

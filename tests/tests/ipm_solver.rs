@@ -270,72 +270,25 @@ fn matches_clarabel_on_the_mpc_instances() {
 }
 
 /// One benchmark instance: `min 0.5 x'Px + q'x  s.t.  G x <= h` with dense `P`, `G`.
-struct Bench {
-    name: String,
-    p: Vec<Vec<f64>>,
-    q: Vec<f64>,
-    g: Vec<Vec<f64>>,
-    h: Vec<f64>,
-}
+type Bench = cassie_codegen::qp_family::Instance;
 
+/// The public benchmark instances, grouped by family (the `qp-family` command's loader).
 fn benchmark_families() -> Vec<(String, Vec<Bench>)> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/qp-benchmarks");
-    let mut files: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|x| x == "json"))
-        .collect();
-    files.sort();
-    assert!(files.len() >= 30, "expected the 30 benchmark instances");
-    let mut families: Vec<(String, Vec<Bench>)> = Vec::new();
-    for f in files {
-        let j: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&f).unwrap()).unwrap();
-        let mat = |k: &str| -> Vec<Vec<f64>> {
-            j[k].as_array()
-                .unwrap()
-                .iter()
-                .map(|r| {
-                    r.as_array()
-                        .unwrap()
-                        .iter()
-                        .map(|v| v.as_f64().unwrap())
-                        .collect()
-                })
-                .collect()
-        };
-        let vec = |k: &str| -> Vec<f64> {
-            j[k].as_array()
-                .unwrap()
-                .iter()
-                .map(|v| v.as_f64().unwrap())
-                .collect()
-        };
-        let name = j["name"].as_str().unwrap().to_string();
-        let family = name
-            .trim_end_matches(|c: char| c.is_ascii_digit())
-            .to_string();
-        let b = Bench {
-            name,
-            p: mat("P"),
-            q: vec("q"),
-            g: mat("G"),
-            h: vec("h"),
-        };
-        match families.iter_mut().find(|(n, _)| *n == family) {
-            Some((_, v)) => v.push(b),
-            None => families.push((family, vec![b])),
-        }
-    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let families =
+        cassie_codegen::qp_family::load(&[cassie_codegen::qp_family::default_benchmark_dir(&root)])
+            .unwrap_or_else(|e| panic!("{e}"));
+    let count: usize = families.iter().map(|(_, v)| v.len()).sum();
+    assert!(
+        count >= 30,
+        "expected the 30 benchmark instances, found {count}"
+    );
     families
 }
 
 /// The family's structure (union pattern of its instances) and tables, analysed at run time.
 fn family_solver(family: &str, inst: &[Bench]) -> (&'static QpStructure, &'static KktTables) {
-    let ps: Vec<&[Vec<f64>]> = inst.iter().map(|b| b.p.as_slice()).collect();
-    let gs: Vec<&[Vec<f64>]> = inst.iter().map(|b| b.g.as_slice()).collect();
-    let s = leak_dense_structure(family, 0, &ps, &gs).unwrap();
-    (s, tables_of(s))
+    cassie_codegen::qp_family::family_solver(family, inst).unwrap_or_else(|e| panic!("{e}"))
 }
 
 #[test]

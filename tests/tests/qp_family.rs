@@ -1,0 +1,76 @@
+//! The `qp-family` command's library: every public benchmark instance is solved by the
+//! structure-specialised solver to the 1e-6 bounds against Clarabel, and malformed family files
+//! get typed errors naming the file.
+
+use cassie_codegen::qp_family::{self, FamilyError};
+use std::path::{Path, PathBuf};
+
+fn bench_dir() -> PathBuf {
+    qp_family::default_benchmark_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cassie-qpfam-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn every_benchmark_instance_meets_the_accuracy_bounds() {
+    let families = qp_family::load(&[bench_dir()]).unwrap();
+    let names: Vec<&str> = families.iter().map(|(f, _)| f.as_str()).collect();
+    assert_eq!(names, ["LIPMWALK", "WHLIPBAL"]);
+    assert!(families.iter().all(|(_, v)| v.len() == 15));
+    let (table, ok) = qp_family::run(&[bench_dir()], 1).unwrap();
+    assert!(ok, "{table}");
+    assert_eq!(table.matches(" solved ").count(), 30, "{table}");
+}
+
+#[test]
+fn malformed_family_files_get_typed_errors() {
+    let d = temp_dir("bad");
+    let json = |name: &str, body: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, body).unwrap();
+        p
+    };
+    let not_json = json("broken.json", "{ \"name\": ");
+    assert!(
+        matches!(qp_family::load(std::slice::from_ref(&not_json)), Err(FamilyError::Json { path, .. }) if path == not_json)
+    );
+    let bad_p = json(
+        "badp.json",
+        r#"{"name": "T0", "P": [[1.0]], "q": [0.0, 0.0], "G": [[1.0, 0.0]], "h": [1.0]}"#,
+    );
+    let e = qp_family::load(&[bad_p]).unwrap_err();
+    assert!(
+        matches!(e, FamilyError::Shape { .. }) && e.to_string().contains("P must be 2 x 2"),
+        "{e}"
+    );
+    let ok1 = json(
+        "T1.json",
+        r#"{"name": "T1", "P": [[1.0]], "q": [0.0], "G": [[1.0]], "h": [1.0]}"#,
+    );
+    let other = json(
+        "T2.json",
+        r#"{"name": "T2", "P": [[1.0, 0.0], [0.0, 1.0]], "q": [0.0, 0.0], "G": [[1.0, 0.0]], "h": [1.0]}"#,
+    );
+    let e = qp_family::load(&[ok1, other]).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("dimensions differ from the rest of family T"),
+        "{e}"
+    );
+    let empty = temp_dir("empty");
+    assert!(matches!(
+        qp_family::load(&[empty]),
+        Err(FamilyError::Empty(_))
+    ));
+    let missing = d.join("missing.json");
+    assert!(matches!(
+        qp_family::load(&[missing]),
+        Err(FamilyError::Io { .. })
+    ));
+    let _ = std::fs::remove_dir_all(&d);
+}
