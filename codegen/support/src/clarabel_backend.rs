@@ -222,19 +222,7 @@ impl ClarabelQp {
     /// Spec constraints whose rows carry the infeasibility certificate of the last solve
     /// (rows with a non-negligible dual ray), deduplicated, in row order.
     pub fn infeasible_constraints(&self) -> Vec<&'static str> {
-        let z = self.z();
-        let scale = z.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        let mut names: Vec<&'static str> = Vec::new();
-        for (row, v) in z.iter().enumerate() {
-            if scale > 0.0
-                && v.abs() > 1e-6 * scale
-                && let Some(name) = self.structure.spec_constraint_of_row(row)
-                && !names.contains(&name)
-            {
-                names.push(name);
-            }
-        }
-        names
+        self.structure.constraints_in_certificate(self.z())
     }
 }
 

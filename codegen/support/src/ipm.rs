@@ -765,19 +765,7 @@ impl IpmSolver {
     /// Spec constraints whose rows carry the infeasibility certificate of the last solve (rows
     /// with a non-negligible multiplier), deduplicated, in row order. Diagnostic; allocates.
     pub fn infeasible_constraints(&self) -> Vec<&'static str> {
-        let z = self.z();
-        let scale = inf_norm(z);
-        let mut names: Vec<&'static str> = Vec::new();
-        for (row, v) in z.iter().enumerate() {
-            if scale > 0.0
-                && v.abs() > 1e-6 * scale
-                && let Some(name) = self.structure.spec_constraint_of_row(row)
-                && !names.contains(&name)
-            {
-                names.push(name);
-            }
-        }
-        names
+        self.structure.constraints_in_certificate(self.z())
     }
 
     /// Solves the QP with these values. Allocates nothing.

@@ -45,6 +45,24 @@ impl QpStructure {
             .map(|b| b.spec_key)
     }
 
+    /// Spec constraints whose rows carry a dual certificate `z` (rows with a multiplier above
+    /// 1e-6 of the largest), deduplicated, in row order. Diagnostic for infeasible solves;
+    /// allocates.
+    pub fn constraints_in_certificate(&self, z: &[f64]) -> Vec<&'static str> {
+        let scale = z.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut names: Vec<&'static str> = Vec::new();
+        for (row, v) in z.iter().enumerate() {
+            if scale > 0.0
+                && v.abs() > 1e-6 * scale
+                && let Some(name) = self.spec_constraint_of_row(row)
+                && !names.contains(&name)
+            {
+                names.push(name);
+            }
+        }
+        names
+    }
+
     /// Checks the internal consistency of the emitted tables (cheap; used by tests and at
     /// solver construction so a corrupt table is an error, not undefined indexing).
     pub fn validate(&self) -> Result<(), String> {
