@@ -17,6 +17,9 @@ pub const MPC_EVERY_TICKS: usize = 5;
 /// Standing foot placement of the reduced model: feet at y = +-0.135 m (Cassie's stance).
 pub const STANCE_HALF_WIDTH_M: f64 = 0.135;
 
+/// Initial CoM of a reduced-model run (the planner's hold point and the plant's start).
+pub const START_COM: [f64; 2] = [0.0, 0.0];
+
 /// LIPM state per axis `[p, v]` with `omega = sqrt(g / z0)`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LipmPlant {
@@ -56,7 +59,7 @@ pub fn start_planner(sc: &Scenario) -> Result<Planner, PlannerError> {
 
 /// Runs a scenario with a given planner (e.g. one recording its QPs).
 pub fn run_with(sc: &Scenario, planner: &mut Planner, mut progress: impl FnMut(f64)) -> RunResult {
-    let com0 = [0.0, 0.0];
+    let com0 = START_COM;
     let feet = planner.feet;
     let omega = cassie_generated::mpc::STAND.omega2.sqrt();
     let mut plant = LipmPlant {

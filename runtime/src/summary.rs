@@ -112,12 +112,8 @@ pub struct Summary {
 }
 
 pub fn classify(r: &RunResult, has_obstacles: bool) -> Outcome {
-    let first_fail = r.events.iter().find(|e| {
-        matches!(
-            e.kind,
-            EventKind::Collision { .. } | EventKind::SupportLeft { .. } | EventKind::NonFinite
-        )
-    });
+    // Every event is a failure; the first one decides the outcome.
+    let first_fail = r.events.first();
     match first_fail.map(|e| e.kind) {
         Some(EventKind::Collision { .. }) => Outcome::F1Collision,
         Some(_) => Outcome::F2BalanceLost,
