@@ -13,6 +13,7 @@ pub mod mpc;
 pub mod poly;
 pub mod qp;
 pub mod qp_family;
+pub mod robot; // issue 3: MJCF import, reduced robot spec, generated dynamics
 pub mod spec;
 pub mod symbolic;
 
@@ -33,6 +34,8 @@ pub enum CodegenError {
         path: String,
         source: std::io::Error,
     },
+    #[error("robot spec: {0}")]
+    Robot(String),
     #[error("internal generator error: {0}")]
     Internal(String),
 }
@@ -123,8 +126,50 @@ pub fn generate(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
         rel_path: Path::new(MPC_OUT_DIR).join("mod.rs"),
         contents: emit::header(&files, &index_hash) + &index,
     });
+    out.extend(generate_robots(root)?);
     out.sort_by(|a, b| a.rel_path.cmp(&b.rel_path));
     Ok(out)
+}
+
+/// Reads every robot spec under `<root>/specs/robot` and generates its module.
+fn generate_robots(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| CodegenError::Io { path, source }
+    };
+    let dir = root.join(robot::ROBOT_SPEC_DIR);
+    let mut out = Vec::new();
+    for f in robot::spec_files(root).map_err(io(&dir))? {
+        let rel = f
+            .strip_prefix(root)
+            .unwrap_or(&f)
+            .to_string_lossy()
+            .replace('\\', "/");
+        let text = std::fs::read_to_string(&f).map_err(io(&f))?;
+        let spec =
+            robot::RobotSpec::parse(&text, &rel).map_err(|e| CodegenError::Robot(e.to_string()))?;
+        let hash = sha256_hex(text.as_bytes());
+        for (path, body) in robot::emit::files(&spec).map_err(CodegenError::Internal)? {
+            out.push(GeneratedFile {
+                rel_path: PathBuf::from(path),
+                contents: emit::header(&[&rel], &hash) + &body,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// Directories holding generated files (each is scanned for orphans).
+fn output_dirs(root: &Path) -> Vec<PathBuf> {
+    let mut dirs = vec![PathBuf::from(MPC_OUT_DIR)];
+    if let Ok(files) = robot::spec_files(root) {
+        for f in files {
+            if let Some(stem) = f.file_stem().and_then(|s| s.to_str()) {
+                dirs.push(robot::out_dir(stem));
+            }
+        }
+    }
+    dirs
 }
 
 /// A committed file that differs from what the specs generate.
@@ -147,14 +192,19 @@ impl std::fmt::Display for Stale {
 }
 
 fn existing_outputs(root: &Path) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(root.join(MPC_OUT_DIR))
-        .map(|rd| {
-            rd.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "rs"))
-                .filter_map(|p| p.strip_prefix(root).ok().map(Path::to_path_buf))
-                .collect()
+    let mut v: Vec<PathBuf> = output_dirs(root)
+        .iter()
+        .flat_map(|dir| {
+            std::fs::read_dir(root.join(dir))
+                .map(|rd| {
+                    rd.filter_map(|e| e.ok().map(|e| e.path()))
+                        .filter(|p| p.extension().is_some_and(|x| x == "rs"))
+                        .filter_map(|p| p.strip_prefix(root).ok().map(Path::to_path_buf))
+                        .collect::<Vec<_>>()
+                })
+                .unwrap_or_default()
         })
-        .unwrap_or_default();
+        .collect();
     v.sort();
     v
 }
@@ -185,8 +235,10 @@ pub fn write_changed(root: &Path, files: &[GeneratedFile]) -> Result<Vec<PathBuf
         let path = p.display().to_string();
         move |source| CodegenError::Io { path, source }
     };
-    let dir = root.join(MPC_OUT_DIR);
-    std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    for dir in output_dirs(root) {
+        let dir = root.join(dir);
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+    }
     for f in files {
         let path = root.join(&f.rel_path);
         if std::fs::read(&path).ok().as_deref() != Some(f.contents.as_bytes()) {
@@ -210,7 +262,16 @@ pub fn run_build_script(root: &Path) -> Result<(), String> {
         "cargo:rerun-if-changed={}",
         root.join("specs/mpc").display()
     );
+    println!(
+        "cargo:rerun-if-changed={}",
+        root.join(robot::ROBOT_SPEC_DIR).display()
+    );
     if let Ok(files) = spec::mpc_spec_files(root) {
+        for f in files {
+            println!("cargo:rerun-if-changed={}", f.display());
+        }
+    }
+    if let Ok(files) = robot::spec_files(root) {
         for f in files {
             println!("cargo:rerun-if-changed={}", f.display());
         }

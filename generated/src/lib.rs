@@ -7,3 +7,7 @@
 // Formatted by prettyplease at generation time; rustfmt must not touch it (byte freshness).
 #[rustfmt::skip]
 pub mod mpc;
+
+/// The reduced Cassie model's kinematics and dynamics, from `specs/robot/cassie.toml`.
+#[rustfmt::skip]
+pub mod cassie;

@@ -1,5 +1,6 @@
 //! `cassie-codegen generate | check [--root DIR]`
 //! `cassie-codegen qp-family [--repeats N] [FILE|DIR]...`
+//! `cassie-codegen import [--check] [RECIPE]...` (MJCF -> `specs/robot/*.toml`, see robot::mjcf)
 //!
 //! `generate` rewrites generated files whose bytes changed; `check` writes nothing and exits 1,
 //! naming each stale file and the command to run, when committed code does not match the specs.
@@ -10,7 +11,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-const USAGE: &str = "usage: cassie-codegen <generate|check> [--root <workspace root>]\n       cassie-codegen qp-family [--repeats N] [FILE|DIR]...";
+const USAGE: &str = "usage: cassie-codegen <generate|check> [--root <workspace root>]\n       cassie-codegen qp-family [--repeats N] [FILE|DIR]...\n       cassie-codegen import [--check] [RECIPE]...";
 
 fn qp_family(args: &[String]) -> ExitCode {
     let mut repeats = 20;
@@ -54,10 +55,66 @@ fn qp_family(args: &[String]) -> ExitCode {
     }
 }
 
+/// `import [--check] [RECIPE]...`: MJCF -> reduced robot spec (default: every recipe).
+fn import(args: &[String]) -> ExitCode {
+    let root = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
+    let check = args.iter().any(|a| a == "--check");
+    let mut recipes: Vec<String> = args.iter().filter(|a| *a != "--check").cloned().collect();
+    if recipes.is_empty() {
+        match cassie_codegen::robot::recipe_files(&root) {
+            Ok(files) => recipes.extend(files.iter().filter_map(|f| {
+                f.strip_prefix(&root)
+                    .ok()
+                    .map(|p| p.to_string_lossy().into_owned())
+            })),
+            Err(e) => {
+                eprintln!("import: listing specs/robot: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    let mut ok = true;
+    for r in &recipes {
+        match cassie_codegen::robot::mjcf::import(&root, r) {
+            Ok((_, text, output)) => {
+                let path = root.join(&output);
+                let same = std::fs::read(&path).ok().as_deref() == Some(text.as_bytes());
+                if check {
+                    if !same {
+                        eprintln!(
+                            "{output} is stale: run `cargo run -p cassie-codegen --bin cassie-codegen -- import {r}`"
+                        );
+                        ok = false;
+                    }
+                } else if same {
+                    println!("{output}: unchanged");
+                } else if let Err(e) = std::fs::write(&path, text) {
+                    eprintln!("import: writing {output}: {e}");
+                    ok = false;
+                } else {
+                    println!("{output}: written");
+                }
+            }
+            Err(e) => {
+                eprintln!("import: {e}");
+                ok = false;
+            }
+        }
+    }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
+    }
+}
+
 fn main() -> ExitCode {
     let all: Vec<String> = std::env::args().skip(1).collect();
     if all.first().map(String::as_str) == Some("qp-family") {
         return qp_family(&all[1..]);
+    }
+    if all.first().map(String::as_str) == Some("import") {
+        return import(&all[1..]);
     }
     let mut args = std::env::args().skip(1);
     let mut cmd = None;

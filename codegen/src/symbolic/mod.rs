@@ -27,6 +27,7 @@
 //! kinematics and dynamics this engine is for never produce. Rewrites that would change rounding
 //! are limited to merging constant factors (`c1 * (c2 * x) -> (c1 c2) * x`) and nested powers.
 
+pub mod casadi;
 pub mod diff;
 pub mod emit;
 pub mod eval;
@@ -35,6 +36,7 @@ pub mod schedule;
 #[cfg(test)]
 mod tests;
 
+pub use casadi::casadi_script;
 pub use diff::{forward, gradient, jacobian, jacobian_forward};
 pub use emit::{Arg, EmitError, emit_fn, emit_function};
 pub use eval::eval;

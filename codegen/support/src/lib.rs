@@ -11,6 +11,7 @@ pub mod ipm; // generated-table interior-point QP solver (issue 4)
 pub mod ldl; // fixed-pattern sparse LDL' (issue 4)
 pub mod mpc;
 pub mod qp;
+pub mod robot; // issue 3: descriptions exposed by generated robot models
 
 pub use clarabel_backend::{ClarabelQp, SolveError, SolveInfo, SolveStatus};
 pub use ipm::{IpmSolver, KktTables, QpSolver};

@@ -1,0 +1,237 @@
+//! Emission of a robot's generated module: `mod.rs` (dimensions, model description, the
+//! [`Tick`-struct](#) with `evaluate`) and `tick.rs` (one straight-line function computing
+//! everything a control tick needs).
+
+use super::dynamics::{self, Dynamics};
+use super::spec::RobotSpec;
+use crate::emit::format_file;
+use crate::symbolic::{Arg, Graph, emit_function};
+use proc_macro2::{Literal, TokenStream};
+use quote::{format_ident, quote};
+
+/// Output arrays of the tick function, in order: (field name, doc, expressions).
+pub fn outputs(d: &Dynamics) -> Vec<(&'static str, &'static str, &[crate::symbolic::ExprId])> {
+    vec![
+        (
+            "mass_matrix",
+            "Mass matrix M(q), row-major NV x NV, symmetric, joint armature included.",
+            &d.mass_matrix,
+        ),
+        (
+            "bias",
+            "Bias h(q, v) in `M vdot + h = tau`: Coriolis, centrifugal and gravity forces, plus spring `k (q - springref)` and damping `d v` (MuJoCo's `qfrc_bias - qfrc_passive`).",
+            &d.bias,
+        ),
+        ("com", "Whole-body centre of mass, world.", &d.com),
+        ("com_jac", "CoM Jacobian, row-major 3 x NV.", &d.com_jac),
+        ("pelvis_pos", "Root (pelvis) origin, world.", &d.pelvis_pos),
+        (
+            "pelvis_rot",
+            "Root rotation world_R_pelvis, row-major.",
+            &d.pelvis_rot,
+        ),
+        (
+            "pelvis_jac",
+            "Root Jacobian, 6 x NV: rows 0..3 linear velocity of the origin, rows 3..6 angular velocity (world).",
+            &d.pelvis_jac,
+        ),
+        (
+            "contact_pos",
+            "Contact points (CONTACT_POINTS order), 3 per point, world.",
+            &d.contact_pos,
+        ),
+        (
+            "contact_jac",
+            "Contact-point Jacobians, row-major (3 rows per point) x NV.",
+            &d.contact_jac,
+        ),
+        (
+            "contact_jdotv",
+            "Contact-point J-dot-v, 3 per point.",
+            &d.contact_jdotv,
+        ),
+        (
+            "loop_residual",
+            "Loop-closure residuals |p_b - p_a| - length (LOOPS order).",
+            &d.loop_residual,
+        ),
+        (
+            "loop_jac",
+            "Loop-closure Jacobians, row-major (one row per loop) x NV.",
+            &d.loop_jac,
+        ),
+        (
+            "loop_jdotv",
+            "Loop-closure J-dot-v, one per loop.",
+            &d.loop_jdotv,
+        ),
+    ]
+}
+
+fn f64s(v: &[f64]) -> TokenStream {
+    let lits = v.iter().map(|&x| Literal::f64_unsuffixed(x));
+    quote!([#(#lits),*])
+}
+
+/// `(rel_path, contents without header)` of the robot's generated files.
+pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
+    let mut g = Graph::new();
+    let d = dynamics::build(&mut g, spec);
+    let outs = outputs(&d);
+    let args: Vec<Arg> = outs
+        .iter()
+        .map(|(n, _, e)| Arg { name: n, exprs: e })
+        .collect();
+    let tick = emit_function(
+        &g,
+        "tick",
+        &[
+            Arg {
+                name: "q",
+                exprs: &d.q,
+            },
+            Arg {
+                name: "v",
+                exprs: &d.v,
+            },
+        ],
+        &args,
+    )
+    .map_err(|e| format!("emitting the tick function: {e}"))?;
+    let tick_doc = format!(
+        " Generated kinematics and dynamics of `{}`: one straight-line function, no allocation.",
+        spec.name
+    );
+    let tick_file = format_file(quote! {
+        #![doc = #tick_doc]
+        #![allow(clippy::all, clippy::pedantic, unused_parens)]
+        #tick
+    })?;
+
+    let (nq, nv) = (spec.nq(), spec.nv());
+    let nql = Literal::usize_unsuffixed(nq);
+    let nvl = Literal::usize_unsuffixed(nv);
+    let joints: Vec<_> = spec.body.iter().filter_map(|b| b.joint.as_ref()).collect();
+    let nj = Literal::usize_unsuffixed(joints.len());
+    let joint_names = joints.iter().map(|j| j.name.as_str());
+    let joint_defs = joints.iter().map(|j| {
+        let (name, range) = (&j.name, f64s(&j.range));
+        let (d, a, k, s) = (
+            Literal::f64_unsuffixed(j.damping),
+            Literal::f64_unsuffixed(j.armature),
+            Literal::f64_unsuffixed(j.stiffness),
+            Literal::f64_unsuffixed(j.springref),
+        );
+        quote!(JointDef { name: #name, range: #range, damping: #d, armature: #a, stiffness: #k, springref: #s })
+    });
+    let nb = Literal::usize_unsuffixed(spec.body.len());
+    let bodies = spec.body.iter().map(|b| {
+        let (name, mass, com, inertia) = (
+            &b.name,
+            Literal::f64_unsuffixed(b.mass),
+            f64s(&b.com),
+            f64s(&b.inertia),
+        );
+        let merged = b.merged.iter();
+        quote!(BodyInertial { name: #name, mass: #mass, com: #com, inertia: #inertia, merged: &[#(#merged),*] })
+    });
+    let np = Literal::usize_unsuffixed(spec.point.len());
+    let points = spec.point.iter().map(|p| {
+        let (name, body, pos) = (&p.name, &p.body, f64s(&p.pos));
+        quote!(PointDef { name: #name, body: #body, pos: #pos })
+    });
+    let nl = Literal::usize_unsuffixed(spec.distance.len());
+    let loops = spec.distance.iter().map(|l| {
+        let (name, ba, pa, bb, pb, len) = (
+            &l.name,
+            &l.body_a,
+            f64s(&l.pos_a),
+            &l.body_b,
+            f64s(&l.pos_b),
+            Literal::f64_unsuffixed(l.length),
+        );
+        quote!(DistanceLoop { name: #name, body_a: #ba, pos_a: #pa, body_b: #bb, pos_b: #pb, length: #len })
+    });
+    let gravity = f64s(&spec.gravity);
+    let total_mass = Literal::f64_unsuffixed(spec.body.iter().map(|b| b.mass).sum());
+
+    let fields = outs.iter().map(|(n, doc, e)| {
+        let (n, len) = (format_ident!("{n}"), Literal::usize_unsuffixed(e.len()));
+        quote!(#[doc = #doc] pub #n: [f64; #len],)
+    });
+    let zeros = outs.iter().map(|(n, _, e)| {
+        let (n, len) = (format_ident!("{n}"), Literal::usize_unsuffixed(e.len()));
+        quote!(#n: [0.0; #len],)
+    });
+    let call_args = outs.iter().map(|(n, _, _)| {
+        let n = format_ident!("{n}");
+        quote!(&mut self.#n)
+    });
+    let mod_doc = format!(
+        " Reduced model `{}` (spec `specs/robot/{}.toml`, imported from `{}`): dimensions, model \
+         description and [`Tick`], everything one control tick needs.",
+        spec.name, spec.name, spec.source
+    );
+    let mod_file = format_file(quote! {
+        #![doc = #mod_doc]
+        #![allow(clippy::unreadable_literal, clippy::excessive_precision, clippy::approx_constant)]
+        mod tick;
+
+        pub use cassie_support::robot::{BodyInertial, DistanceLoop, JointDef, PointDef};
+
+        /// Configuration size: root position (3), root quaternion (w, x, y, z), one angle per hinge.
+        pub const NQ: usize = #nql;
+        /// Velocity size: root linear velocity (world), root angular velocity (root frame), hinge rates.
+        pub const NV: usize = #nvl;
+        /// Hinges, in coordinate order (`q[7..]`, `v[6..]`); MuJoCo joint names.
+        pub const JOINT_NAMES: [&str; #nj] = [#(#joint_names),*];
+        /// Hinge limits and passive parameters, coordinate order.
+        pub const JOINTS: [JointDef; #nj] = [#(#joint_defs),*];
+        /// World gravity.
+        pub const GRAVITY: [f64; 3] = #gravity;
+        /// Total mass of the reduced model (kg).
+        pub const TOTAL_MASS: f64 = #total_mass;
+        /// Bodies in tree order (root first) with their lumped inertials.
+        pub const BODIES: [BodyInertial; #nb] = [#(#bodies),*];
+        /// Contact points.
+        pub const CONTACT_POINTS: [PointDef; #np] = [#(#points),*];
+        /// Loop closures.
+        pub const LOOPS: [DistanceLoop; #nl] = [#(#loops),*];
+
+        /// Everything one control tick needs, evaluated by [`Tick::evaluate`].
+        #[derive(Debug, Clone, PartialEq)]
+        pub struct Tick {
+            #(#fields)*
+        }
+
+        impl Default for Tick {
+            fn default() -> Self {
+                Self::new()
+            }
+        }
+
+        impl Tick {
+            /// All zeros (evaluate before use).
+            pub fn new() -> Self {
+                Tick { #(#zeros)* }
+            }
+
+            /// Evaluates every field at configuration `q` and velocity `v`; no allocation,
+            /// no branches. Non-finite inputs give non-finite outputs (callers check inputs).
+            pub fn evaluate(&mut self, q: &[f64; NQ], v: &[f64; NV]) {
+                tick::tick(q, v, #(#call_args),*);
+            }
+        }
+    })?;
+    let dir = super::out_dir(&spec.name);
+    Ok(vec![
+        (
+            dir.join("mod.rs").to_string_lossy().replace('\\', "/"),
+            mod_file,
+        ),
+        (
+            dir.join("tick.rs").to_string_lossy().replace('\\', "/"),
+            tick_file,
+        ),
+    ])
+}

@@ -1,0 +1,1032 @@
+//! MJCF importer: reads a MuJoCo model with a real XML parser (roxmltree) and reduces it to a
+//! [`RobotSpec`] as directed by an import recipe (`specs/robot/<name>.import.toml`).
+//!
+//! The recipe names every joint of the model and says what happens to it; nothing is dropped
+//! silently:
+//! - `joints`: kept as coordinates, in this order (their bodies keep MuJoCo's frames);
+//! - `hold`: held rigid at a stated angle (e.g. a stiff spring); the body merges into its parent;
+//! - `lump`: passive linkage joints; the body is fixed rigidly to its nearest kept ancestor at
+//!   its pose in `keyframe`, and its inertial merged there;
+//! - bodies without joints merge into their parent.
+//!
+//! Each `connect` equality must be either turned into a distance loop (`distance`, body1 being a
+//! ball-jointed rod that is lumped) or listed in `drop_equalities` with the reason in the recipe.
+//!
+//! Supported MJCF subset (anything else that could change the kinematics or inertia is an
+//! error, not a guess): `compiler angle`/`eulerseq`; body `pos` and one of `quat`, `xyaxes`,
+//! `zaxis`, `axisangle`, `euler`; `inertial` with `mass` and `diaginertia` (+`quat`) or
+//! `fullinertia`; one `joint` (hinge or ball) or `freejoint` per body; no joint defaults.
+
+use super::spec::{Body, DistanceLoop, Joint, Point, RobotSpec};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+use std::collections::HashMap;
+
+/// The import recipe.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImportRecipe {
+    pub name: String,
+    /// MJCF path, relative to the workspace root.
+    pub mjcf: String,
+    /// Where the reduced spec is written, relative to the workspace root.
+    pub output: String,
+    /// Keyframe whose pose fixes lumped bodies.
+    pub keyframe: String,
+    pub joints: Vec<String>,
+    #[serde(default)]
+    pub hold: Vec<Hold>,
+    #[serde(default)]
+    pub lump: Vec<String>,
+    #[serde(default)]
+    pub distance: Vec<RecipeDistance>,
+    #[serde(default)]
+    pub drop_equalities: Vec<String>,
+    #[serde(default)]
+    pub point: Vec<Point>,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Hold {
+    pub joint: String,
+    pub angle: f64,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecipeDistance {
+    pub name: String,
+    /// body1 of the `connect` equality: a ball-jointed rod listed in `lump`.
+    pub rod: String,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ImportError {
+    #[error("{path}: {source}")]
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Recipe { path: String, message: String },
+    #[error("{path}:{line}:{col}: {message}")]
+    Mjcf {
+        path: String,
+        line: u32,
+        col: u32,
+        message: String,
+    },
+    #[error("{path}: {message}")]
+    Model { path: String, message: String },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum JointKind {
+    Free,
+    Hinge,
+    Ball,
+}
+
+#[derive(Debug, Clone)]
+struct MjJoint {
+    name: String,
+    kind: JointKind,
+    axis: Vector3<f64>,
+    pos: Vector3<f64>,
+    reference: f64,
+    range: [f64; 2],
+    damping: f64,
+    armature: f64,
+    stiffness: f64,
+    springref: f64,
+    /// Offset of this joint in qpos.
+    qpos_adr: usize,
+}
+
+#[derive(Debug, Clone)]
+struct Inertial {
+    mass: f64,
+    com: Vector3<f64>,
+    /// About the com, body axes.
+    inertia: Matrix3<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct MjBody {
+    name: String,
+    parent: Option<usize>,
+    pos: Vector3<f64>,
+    rot: Rotation3<f64>,
+    inertial: Inertial,
+    joint: Option<MjJoint>,
+}
+
+#[derive(Debug, Clone)]
+struct Connect {
+    body1: String,
+    body2: String,
+    anchor: Vector3<f64>,
+}
+
+#[derive(Debug, Clone)]
+struct MjModel {
+    bodies: Vec<MjBody>,
+    connects: Vec<Connect>,
+    keyframes: HashMap<String, Vec<f64>>,
+    nq: usize,
+    gravity: Vector3<f64>,
+}
+
+/// A rigid transform: `x_parent = rot * x_child + pos`.
+#[derive(Debug, Clone, Copy)]
+struct Frame {
+    rot: Rotation3<f64>,
+    pos: Vector3<f64>,
+}
+
+impl Frame {
+    fn identity() -> Self {
+        Frame {
+            rot: Rotation3::identity(),
+            pos: Vector3::zeros(),
+        }
+    }
+    fn compose(&self, other: &Frame) -> Frame {
+        Frame {
+            rot: self.rot * other.rot,
+            pos: self.rot * other.pos + self.pos,
+        }
+    }
+    fn inverse(&self) -> Frame {
+        let rot = self.rot.inverse();
+        Frame {
+            rot,
+            pos: -(rot * self.pos),
+        }
+    }
+    fn apply(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        self.rot * p + self.pos
+    }
+}
+
+struct Parser<'a> {
+    path: &'a str,
+    doc: &'a roxmltree::Document<'a>,
+    degrees: bool,
+    eulerseq: String,
+}
+
+impl<'a> Parser<'a> {
+    fn err(&self, node: roxmltree::Node, message: impl Into<String>) -> ImportError {
+        let p = self.doc.text_pos_at(node.range().start);
+        ImportError::Mjcf {
+            path: self.path.to_string(),
+            line: p.row,
+            col: p.col,
+            message: message.into(),
+        }
+    }
+
+    fn floats(&self, node: roxmltree::Node, attr: &str) -> Result<Option<Vec<f64>>, ImportError> {
+        let Some(text) = node.attribute(attr) else {
+            return Ok(None);
+        };
+        text.split_whitespace()
+            .map(|t| {
+                t.parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| {
+                        self.err(node, format!("`{attr}`: `{t}` is not a finite number"))
+                    })
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(Some)
+    }
+
+    fn fixed<const N: usize>(
+        &self,
+        node: roxmltree::Node,
+        attr: &str,
+    ) -> Result<Option<[f64; N]>, ImportError> {
+        match self.floats(node, attr)? {
+            None => Ok(None),
+            Some(v) => v.try_into().map(Some).map_err(|v: Vec<f64>| {
+                self.err(
+                    node,
+                    format!("`{attr}` needs {N} numbers, found {}", v.len()),
+                )
+            }),
+        }
+    }
+
+    fn scalar(&self, node: roxmltree::Node, attr: &str, default: f64) -> Result<f64, ImportError> {
+        Ok(self.fixed::<1>(node, attr)?.map_or(default, |[x]| x))
+    }
+
+    fn angle(&self, x: f64) -> f64 {
+        if self.degrees { x.to_radians() } else { x }
+    }
+
+    fn vec3(&self, node: roxmltree::Node, attr: &str) -> Result<Option<Vector3<f64>>, ImportError> {
+        Ok(self.fixed::<3>(node, attr)?.map(Vector3::from))
+    }
+
+    /// A body's (or inertial's) orientation; at most one specifier may be present.
+    fn orientation(&self, node: roxmltree::Node) -> Result<Rotation3<f64>, ImportError> {
+        let given: Vec<&str> = ["quat", "xyaxes", "zaxis", "axisangle", "euler"]
+            .into_iter()
+            .filter(|a| node.attribute(*a).is_some())
+            .collect();
+        if given.len() > 1 {
+            return Err(self.err(node, format!("more than one orientation: {given:?}")));
+        }
+        let tiny = |n: f64| n < 1e-12;
+        match given.first().copied() {
+            None => Ok(Rotation3::identity()),
+            Some("quat") => {
+                let [w, x, y, z] = self
+                    .fixed::<4>(node, "quat")?
+                    .unwrap_or([1.0, 0.0, 0.0, 0.0]);
+                let q = nalgebra::Quaternion::new(w, x, y, z);
+                if tiny(q.norm()) {
+                    return Err(self.err(node, "zero quaternion"));
+                }
+                Ok(UnitQuaternion::from_quaternion(q).to_rotation_matrix())
+            }
+            Some("xyaxes") => {
+                let a = self.fixed::<6>(node, "xyaxes")?.unwrap_or_default();
+                let x = Vector3::new(a[0], a[1], a[2]);
+                let y = Vector3::new(a[3], a[4], a[5]);
+                if tiny(x.norm()) {
+                    return Err(self.err(node, "xyaxes: zero x axis"));
+                }
+                // MuJoCo's rule: normalise x, orthogonalise y against it, z = x cross y.
+                let x = x.normalize();
+                let y = y - x * x.dot(&y);
+                if tiny(y.norm()) {
+                    return Err(self.err(node, "xyaxes: y parallel to x"));
+                }
+                let y = y.normalize();
+                let z = x.cross(&y);
+                Ok(Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+                    x, y, z,
+                ])))
+            }
+            Some("zaxis") => {
+                let z = self.vec3(node, "zaxis")?.unwrap_or_default();
+                if tiny(z.norm()) {
+                    return Err(self.err(node, "zaxis: zero vector"));
+                }
+                // The minimal rotation taking (0,0,1) to z, as MuJoCo does.
+                Ok(
+                    Rotation3::rotation_between(&Vector3::z(), &z.normalize()).unwrap_or_else(
+                        || Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+                    ),
+                )
+            }
+            Some("axisangle") => {
+                let [x, y, z, a] = self.fixed::<4>(node, "axisangle")?.unwrap_or_default();
+                let axis = Vector3::new(x, y, z);
+                if tiny(axis.norm()) {
+                    return Err(self.err(node, "axisangle: zero axis"));
+                }
+                Ok(Rotation3::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(axis),
+                    self.angle(a),
+                ))
+            }
+            Some(_) => {
+                let e = self.fixed::<3>(node, "euler")?.unwrap_or_default();
+                let seq: Vec<char> = self.eulerseq.chars().collect();
+                let mut r = Rotation3::identity();
+                for (k, c) in seq.iter().enumerate() {
+                    let axis = match c.to_ascii_lowercase() {
+                        'x' => Vector3::x_axis(),
+                        'y' => Vector3::y_axis(),
+                        _ => Vector3::z_axis(),
+                    };
+                    let rk = Rotation3::from_axis_angle(&axis, self.angle(e[k]));
+                    // Lower case: rotations about the moving (intrinsic) axes.
+                    r = if c.is_ascii_lowercase() {
+                        r * rk
+                    } else {
+                        rk * r
+                    };
+                }
+                Ok(r)
+            }
+        }
+    }
+}
+
+/// Parses the MJCF subset this importer understands.
+fn parse_mjcf(path: &str, text: &str) -> Result<MjModel, ImportError> {
+    let doc = roxmltree::Document::parse(text).map_err(|e| {
+        let p = e.pos();
+        ImportError::Mjcf {
+            path: path.to_string(),
+            line: p.row,
+            col: p.col,
+            message: e.to_string(),
+        }
+    })?;
+    let root = doc.root_element();
+    let mut parser = Parser {
+        path,
+        doc: &doc,
+        degrees: true,
+        eulerseq: "xyz".into(),
+    };
+    if root.tag_name().name() != "mujoco" {
+        return Err(parser.err(root, "the root element must be <mujoco>"));
+    }
+    for el in root.children().filter(|n| n.is_element()) {
+        match el.tag_name().name() {
+            "compiler" => {
+                match el.attribute("angle") {
+                    None | Some("degree") => parser.degrees = true,
+                    Some("radian") => parser.degrees = false,
+                    Some(other) => {
+                        return Err(parser.err(el, format!("unknown angle unit `{other}`")));
+                    }
+                }
+                if let Some(seq) = el.attribute("eulerseq") {
+                    if seq.len() != 3 || !seq.chars().all(|c| "xyzXYZ".contains(c)) {
+                        return Err(parser.err(el, format!("bad eulerseq `{seq}`")));
+                    }
+                    parser.eulerseq = seq.to_string();
+                }
+                if el.attribute("inertiafromgeom") == Some("true") {
+                    return Err(parser.err(el, "inertiafromgeom is not supported: give <inertial>"));
+                }
+            }
+            "default" => {
+                if let Some(j) = el
+                    .descendants()
+                    .find(|n| n.has_tag_name("joint") || n.has_tag_name("inertial"))
+                {
+                    return Err(parser.err(
+                        j,
+                        "joint/inertial defaults are not supported by the importer",
+                    ));
+                }
+            }
+            "include" => return Err(parser.err(el, "<include> is not supported by the importer")),
+            _ => {}
+        }
+    }
+    let mut gravity = Vector3::new(0.0, 0.0, -9.81);
+    if let Some(opt) = root.children().find(|n| n.has_tag_name("option"))
+        && let Some(g) = parser.vec3(opt, "gravity")?
+    {
+        gravity = g;
+    }
+
+    let mut bodies = Vec::new();
+    let mut nq = 0;
+    let world = root
+        .children()
+        .find(|n| n.has_tag_name("worldbody"))
+        .ok_or_else(|| parser.err(root, "no <worldbody>"))?;
+    // Depth-first in document order, which is MuJoCo's body and qpos order.
+    let mut stack: Vec<(roxmltree::Node, Option<usize>)> = world
+        .children()
+        .filter(|n| n.has_tag_name("body"))
+        .map(|n| (n, None))
+        .collect::<Vec<_>>()
+        .into_iter()
+        .rev()
+        .collect();
+    while let Some((node, parent)) = stack.pop() {
+        let name = node
+            .attribute("name")
+            .ok_or_else(|| parser.err(node, "every body needs a name"))?
+            .to_string();
+        let pos = parser.vec3(node, "pos")?.unwrap_or_default();
+        let rot = parser.orientation(node)?;
+        let inertial_node = node
+            .children()
+            .find(|n| n.has_tag_name("inertial"))
+            .ok_or_else(|| parser.err(node, format!("body `{name}` has no <inertial>")))?;
+        let inertial = parse_inertial(&parser, inertial_node)?;
+        let joints: Vec<roxmltree::Node> = node
+            .children()
+            .filter(|n| n.has_tag_name("joint") || n.has_tag_name("freejoint"))
+            .collect();
+        if joints.len() > 1 {
+            return Err(parser.err(joints[1], format!("body `{name}`: more than one joint")));
+        }
+        let joint = match joints.first() {
+            None => None,
+            Some(j) => {
+                let jp = parse_joint(&parser, *j, nq)?;
+                nq += match jp.kind {
+                    JointKind::Free => 7,
+                    JointKind::Ball => 4,
+                    JointKind::Hinge => 1,
+                };
+                Some(jp)
+            }
+        };
+        if joint.as_ref().is_some_and(|j| j.kind == JointKind::Free) != parent.is_none() {
+            return Err(parser.err(
+                node,
+                format!("body `{name}`: a free joint must be exactly on the (single) root body"),
+            ));
+        }
+        let id = bodies.len();
+        bodies.push(MjBody {
+            name,
+            parent,
+            pos,
+            rot,
+            inertial,
+            joint,
+        });
+        let children: Vec<roxmltree::Node> =
+            node.children().filter(|n| n.has_tag_name("body")).collect();
+        for c in children.into_iter().rev() {
+            stack.push((c, Some(id)));
+        }
+    }
+    if bodies.iter().filter(|b| b.parent.is_none()).count() != 1 {
+        return Err(parser.err(
+            world,
+            "exactly one root body (with a free joint) is supported",
+        ));
+    }
+
+    let mut connects = Vec::new();
+    for eq in root.children().filter(|n| n.has_tag_name("equality")) {
+        for c in eq.children().filter(|n| n.is_element()) {
+            if !c.has_tag_name("connect") {
+                return Err(parser.err(
+                    c,
+                    format!("equality <{}> is not supported", c.tag_name().name()),
+                ));
+            }
+            let get = |a: &str| {
+                c.attribute(a)
+                    .map(str::to_string)
+                    .ok_or_else(|| parser.err(c, format!("connect needs `{a}`")))
+            };
+            connects.push(Connect {
+                body1: get("body1")?,
+                body2: get("body2")?,
+                anchor: parser
+                    .vec3(c, "anchor")?
+                    .ok_or_else(|| parser.err(c, "connect needs `anchor`"))?,
+            });
+        }
+    }
+
+    let mut keyframes = HashMap::new();
+    for kf in root.children().filter(|n| n.has_tag_name("keyframe")) {
+        for key in kf.children().filter(|n| n.has_tag_name("key")) {
+            let name = key.attribute("name").unwrap_or("").to_string();
+            let qpos = parser.floats(key, "qpos")?.unwrap_or_default();
+            if qpos.len() != nq {
+                return Err(parser.err(
+                    key,
+                    format!(
+                        "keyframe `{name}`: qpos has {} values, the model {nq}",
+                        qpos.len()
+                    ),
+                ));
+            }
+            keyframes.insert(name, qpos);
+        }
+    }
+    Ok(MjModel {
+        bodies,
+        connects,
+        keyframes,
+        nq,
+        gravity,
+    })
+}
+
+fn parse_inertial(p: &Parser, node: roxmltree::Node) -> Result<Inertial, ImportError> {
+    let mass = p.scalar(node, "mass", f64::NAN)?;
+    if mass.is_nan() || mass <= 0.0 {
+        return Err(p.err(node, "inertial needs a positive `mass`"));
+    }
+    let com = p.vec3(node, "pos")?.unwrap_or_default();
+    let inertia = match (
+        p.fixed::<6>(node, "fullinertia")?,
+        p.fixed::<3>(node, "diaginertia")?,
+    ) {
+        (Some([xx, yy, zz, xy, xz, yz]), None) => {
+            if node.attribute("quat").is_some() {
+                return Err(p.err(node, "fullinertia with quat is not valid MJCF"));
+            }
+            Matrix3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
+        }
+        (None, Some(d)) => {
+            let r = p.orientation(node)?;
+            r.matrix() * Matrix3::from_diagonal(&Vector3::from(d)) * r.matrix().transpose()
+        }
+        _ => {
+            return Err(p.err(
+                node,
+                "inertial needs exactly one of fullinertia and diaginertia",
+            ));
+        }
+    };
+    Ok(Inertial { mass, com, inertia })
+}
+
+fn parse_joint(p: &Parser, node: roxmltree::Node, qpos_adr: usize) -> Result<MjJoint, ImportError> {
+    let free = node.has_tag_name("freejoint");
+    let kind = match (free, node.attribute("type")) {
+        (true, _) | (false, Some("free")) => JointKind::Free,
+        (false, None | Some("hinge")) => JointKind::Hinge,
+        (false, Some("ball")) => JointKind::Ball,
+        (false, Some(other)) => {
+            return Err(p.err(node, format!("joint type `{other}` is not supported")));
+        }
+    };
+    let name = node
+        .attribute("name")
+        .unwrap_or(if free { "root" } else { "" })
+        .to_string();
+    if name.is_empty() {
+        return Err(p.err(node, "every joint needs a name"));
+    }
+    let axis = p.vec3(node, "axis")?.unwrap_or(Vector3::z());
+    if axis.norm() < 1e-12 {
+        return Err(p.err(node, "zero joint axis"));
+    }
+    let range = p
+        .fixed::<2>(node, "range")?
+        .map(|[a, b]| [p.angle(a), p.angle(b)])
+        .unwrap_or([f64::NEG_INFINITY, f64::INFINITY]);
+    Ok(MjJoint {
+        name,
+        kind,
+        axis: axis.normalize(),
+        pos: p.vec3(node, "pos")?.unwrap_or_default(),
+        reference: p.angle(p.scalar(node, "ref", 0.0)?),
+        range,
+        damping: p.scalar(node, "damping", 0.0)?,
+        armature: p.scalar(node, "armature", 0.0)?,
+        stiffness: p.scalar(node, "stiffness", 0.0)?,
+        springref: p.angle(p.scalar(node, "springref", 0.0)?),
+        qpos_adr,
+    })
+}
+
+impl MjModel {
+    fn index(&self, name: &str) -> Option<usize> {
+        self.bodies.iter().position(|b| b.name == name)
+    }
+
+    /// World frame of every body at `qpos`.
+    fn forward(&self, qpos: &[f64]) -> Vec<Frame> {
+        let mut out: Vec<Frame> = Vec::with_capacity(self.bodies.len());
+        for b in &self.bodies {
+            let parent = b.parent.map_or(Frame::identity(), |p| out[p]);
+            let local = Frame {
+                rot: b.rot,
+                pos: b.pos,
+            };
+            let mut f = parent.compose(&local);
+            if let Some(j) = &b.joint {
+                let a = j.qpos_adr;
+                let r = match j.kind {
+                    JointKind::Free => {
+                        // The free joint replaces the body frame entirely.
+                        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                            qpos[a + 3],
+                            qpos[a + 4],
+                            qpos[a + 5],
+                            qpos[a + 6],
+                        ));
+                        f = Frame {
+                            rot: q.to_rotation_matrix(),
+                            pos: Vector3::new(qpos[a], qpos[a + 1], qpos[a + 2]),
+                        };
+                        None
+                    }
+                    JointKind::Hinge => Some(Rotation3::from_axis_angle(
+                        &nalgebra::Unit::new_unchecked(j.axis),
+                        qpos[a] - j.reference,
+                    )),
+                    JointKind::Ball => Some(
+                        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                            qpos[a],
+                            qpos[a + 1],
+                            qpos[a + 2],
+                            qpos[a + 3],
+                        ))
+                        .to_rotation_matrix(),
+                    ),
+                };
+                if let Some(r) = r {
+                    // Rotation about the joint position (body frame).
+                    let jf = Frame {
+                        rot: r,
+                        pos: j.pos - r * j.pos,
+                    };
+                    f = f.compose(&jf);
+                }
+            }
+            out.push(f);
+        }
+        out
+    }
+
+    /// qpos0: hinges at `ref`, balls at identity, the root at its body frame.
+    fn qpos0(&self) -> Vec<f64> {
+        let mut q = vec![0.0; self.nq];
+        for b in &self.bodies {
+            if let Some(j) = &b.joint {
+                match j.kind {
+                    JointKind::Free => {
+                        let uq = UnitQuaternion::from_rotation_matrix(&b.rot);
+                        q[j.qpos_adr..j.qpos_adr + 3].copy_from_slice(b.pos.as_slice());
+                        q[j.qpos_adr + 3] = uq.w;
+                        q[j.qpos_adr + 4] = uq.i;
+                        q[j.qpos_adr + 5] = uq.j;
+                        q[j.qpos_adr + 6] = uq.k;
+                    }
+                    JointKind::Ball => q[j.qpos_adr] = 1.0,
+                    JointKind::Hinge => q[j.qpos_adr] = j.reference,
+                }
+            }
+        }
+        q
+    }
+}
+
+/// What the recipe does with a body of the full model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Fate {
+    Root,
+    Kept,
+    /// Rigid at a fixed angle (held) or jointless: merges into the parent at that angle.
+    Fixed,
+    /// Passive linkage: rigid at its keyframe pose relative to its nearest kept ancestor.
+    Lumped,
+}
+
+/// Reads the recipe and the MJCF it names; returns the reduced spec, its TOML text and the
+/// workspace-relative path the recipe writes it to.
+pub fn import(
+    root: &std::path::Path,
+    recipe_rel: &str,
+) -> Result<(RobotSpec, String, String), ImportError> {
+    let recipe_path = root.join(recipe_rel);
+    let io = |path: &std::path::Path| {
+        let path = path.display().to_string();
+        move |source| ImportError::Io { path, source }
+    };
+    let recipe_text = std::fs::read_to_string(&recipe_path).map_err(io(&recipe_path))?;
+    let recipe: ImportRecipe = toml::from_str(&recipe_text).map_err(|e| ImportError::Recipe {
+        path: recipe_rel.to_string(),
+        message: e.to_string(),
+    })?;
+    let mjcf_path = root.join(&recipe.mjcf);
+    let mjcf_text = std::fs::read_to_string(&mjcf_path).map_err(io(&mjcf_path))?;
+    let model = parse_mjcf(&recipe.mjcf, &mjcf_text)?;
+    let spec =
+        reduce(&model, &recipe, &crate::sha256_hex(mjcf_text.as_bytes())).map_err(|message| {
+            ImportError::Model {
+                path: recipe_rel.to_string(),
+                message,
+            }
+        })?;
+    spec.validate().map_err(|message| ImportError::Model {
+        path: recipe.output.clone(),
+        message: format!("the reduced spec is invalid: {message}"),
+    })?;
+    let text = render_spec(&spec, recipe_rel).map_err(|message| ImportError::Model {
+        path: recipe.output.clone(),
+        message,
+    })?;
+    Ok((spec, text, recipe.output))
+}
+
+fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec, String> {
+    let joint_of = |name: &str| {
+        model
+            .bodies
+            .iter()
+            .position(|b| b.joint.as_ref().is_some_and(|j| j.name == name))
+            .ok_or_else(|| {
+                format!("the recipe names joint `{name}`, which the model does not have")
+            })
+    };
+    // Every listed joint exists and is listed once.
+    let mut listed: Vec<&str> = recipe.joints.iter().map(String::as_str).collect();
+    listed.extend(recipe.hold.iter().map(|h| h.joint.as_str()));
+    listed.extend(recipe.lump.iter().map(String::as_str));
+    for (k, n) in listed.iter().enumerate() {
+        joint_of(n)?;
+        if listed[..k].contains(n) {
+            return Err(format!("joint `{n}` is listed twice in the recipe"));
+        }
+    }
+    let mut fate = Vec::with_capacity(model.bodies.len());
+    for b in &model.bodies {
+        fate.push(match &b.joint {
+            None => Fate::Fixed,
+            Some(j) if j.kind == JointKind::Free => Fate::Root,
+            Some(j) if recipe.joints.contains(&j.name) => {
+                if j.kind != JointKind::Hinge {
+                    return Err(format!("kept joint `{}` must be a hinge", j.name));
+                }
+                Fate::Kept
+            }
+            Some(j) if recipe.hold.iter().any(|h| h.joint == j.name) => {
+                if j.kind != JointKind::Hinge {
+                    return Err(format!("held joint `{}` must be a hinge", j.name));
+                }
+                Fate::Fixed
+            }
+            Some(j) if recipe.lump.contains(&j.name) => Fate::Lumped,
+            Some(j) => {
+                return Err(format!(
+                    "joint `{}` is neither kept (joints), held (hold) nor lumped (lump) by the recipe",
+                    j.name
+                ));
+            }
+        });
+    }
+    let key = model
+        .keyframes
+        .get(&recipe.keyframe)
+        .ok_or_else(|| format!("the model has no keyframe `{}`", recipe.keyframe))?;
+    // The pose used for rigid lumping: the keyframe, with held joints at their hold angle.
+    let mut pose = key.clone();
+    for h in &recipe.hold {
+        let b = joint_of(&h.joint)?;
+        if let Some(j) = &model.bodies[b].joint {
+            pose[j.qpos_adr] = h.angle;
+        }
+    }
+    let world = model.forward(&pose);
+    // Nearest kept (or root) ancestor, including the body itself.
+    let anchor = |mut b: usize| loop {
+        if matches!(fate[b], Fate::Root | Fate::Kept) {
+            return b;
+        }
+        b = model.bodies[b].parent.expect("the root is kept");
+    };
+    // A kept body's chain up to its kept parent may only cross fixed bodies, so its frame is
+    // constant in the parent's frame.
+    for (b, body) in model.bodies.iter().enumerate() {
+        if fate[b] == Fate::Kept || fate[b] == Fate::Fixed {
+            let mut p = body.parent;
+            while let Some(pi) = p {
+                match fate[pi] {
+                    Fate::Root | Fate::Kept => break,
+                    Fate::Lumped => {
+                        return Err(format!(
+                            "body `{}` hangs below the lumped linkage body `{}`",
+                            body.name, model.bodies[pi].name
+                        ));
+                    }
+                    Fate::Fixed => p = model.bodies[pi].parent,
+                }
+            }
+        }
+    }
+
+    // Kept bodies in the recipe's coordinate order, each after its parent.
+    let mut order = vec![
+        model
+            .bodies
+            .iter()
+            .position(|b| b.parent.is_none())
+            .expect("one root"),
+    ];
+    for jn in &recipe.joints {
+        let b = joint_of(jn)?;
+        let parent = anchor(model.bodies[b].parent.expect("kept bodies have a parent"));
+        if !order.contains(&parent) {
+            return Err(format!(
+                "joint `{jn}` comes before its parent body `{}` in the recipe's joint order",
+                model.bodies[parent].name
+            ));
+        }
+        order.push(b);
+    }
+
+    let mut spec_bodies = Vec::new();
+    for &b in &order {
+        let body = &model.bodies[b];
+        let (pos, rot, joint, parent_name) = if fate[b] == Fate::Root {
+            (Vector3::zeros(), Rotation3::identity(), None, String::new())
+        } else {
+            let parent = anchor(body.parent.expect("non-root"));
+            // Parent-to-body frame at the body's joint reference (fixed bodies in between).
+            let mut f = Frame {
+                rot: body.rot,
+                pos: body.pos,
+            };
+            let mut p = body.parent.expect("non-root");
+            while p != parent {
+                let pb = &model.bodies[p];
+                let jf = match &pb.joint {
+                    Some(j) => {
+                        let r = Rotation3::from_axis_angle(
+                            &nalgebra::Unit::new_unchecked(j.axis),
+                            pose[j.qpos_adr] - j.reference,
+                        );
+                        Frame {
+                            rot: r,
+                            pos: j.pos - r * j.pos,
+                        }
+                    }
+                    None => Frame::identity(),
+                };
+                f = Frame {
+                    rot: pb.rot,
+                    pos: pb.pos,
+                }
+                .compose(&jf)
+                .compose(&f);
+                p = pb.parent.expect("the kept parent is an ancestor");
+            }
+            let j = body.joint.as_ref().expect("kept bodies have a hinge");
+            let joint = Joint {
+                name: j.name.clone(),
+                axis: j.axis.into(),
+                joint_pos: j.pos.into(),
+                reference: j.reference,
+                range: j.range,
+                damping: j.damping,
+                armature: j.armature,
+                stiffness: j.stiffness,
+                springref: j.springref,
+            };
+            (f.pos, f.rot, Some(joint), model.bodies[parent].name.clone())
+        };
+        // Inertial: own plus everything whose anchor is this body, rigid at the lumping pose.
+        let inv = world[b].inverse();
+        let mut parts = Vec::new();
+        let mut merged = Vec::new();
+        for (o, ob) in model.bodies.iter().enumerate() {
+            if anchor(o) != b {
+                continue;
+            }
+            let rel = inv.compose(&world[o]);
+            let r = rel.rot.matrix();
+            parts.push((
+                ob.inertial.mass,
+                rel.apply(&ob.inertial.com),
+                r * ob.inertial.inertia * r.transpose(),
+            ));
+            if o != b {
+                let how = match (fate[o], &ob.joint) {
+                    (Fate::Lumped, Some(j)) => format!(
+                        "{} ({:.4} kg): passive joint `{}` fixed at its `{}` pose",
+                        ob.name, ob.inertial.mass, j.name, recipe.keyframe
+                    ),
+                    (_, Some(j)) => format!(
+                        "{} ({:.4} kg): joint `{}` held at {} rad",
+                        ob.name, ob.inertial.mass, j.name, pose[j.qpos_adr]
+                    ),
+                    _ => format!("{} ({:.4} kg): rigidly attached", ob.name, ob.inertial.mass),
+                };
+                merged.push(how);
+            }
+        }
+        let (mass, com, inertia) = combine(&parts);
+        let uq = UnitQuaternion::from_rotation_matrix(&rot);
+        spec_bodies.push(Body {
+            name: body.name.clone(),
+            parent: parent_name,
+            pos: pos.into(),
+            quat: [uq.w, uq.i, uq.j, uq.k],
+            mass,
+            com: com.into(),
+            inertia: [
+                inertia[(0, 0)],
+                inertia[(1, 1)],
+                inertia[(2, 2)],
+                inertia[(0, 1)],
+                inertia[(0, 2)],
+                inertia[(1, 2)],
+            ],
+            merged,
+            joint,
+        });
+    }
+
+    // Loops: every connect becomes a distance loop or is dropped on purpose.
+    let q0 = model.qpos0();
+    let world0 = model.forward(&q0);
+    let mut distance = Vec::new();
+    for c in &model.connects {
+        let b1 = model
+            .index(&c.body1)
+            .ok_or_else(|| format!("connect body1 `{}` unknown", c.body1))?;
+        let b2 = model
+            .index(&c.body2)
+            .ok_or_else(|| format!("connect body2 `{}` unknown", c.body2))?;
+        let as_loop = recipe.distance.iter().find(|d| d.rod == c.body1);
+        let dropped = recipe.drop_equalities.contains(&c.body1);
+        match (as_loop, dropped) {
+            (Some(_), true) => {
+                return Err(format!(
+                    "connect `{}`: both a distance loop and dropped",
+                    c.body1
+                ));
+            }
+            (None, false) => {
+                return Err(format!(
+                    "connect equality `{}` -> `{}` is neither a distance loop nor in drop_equalities",
+                    c.body1, c.body2
+                ));
+            }
+            (None, true) => {}
+            (Some(d), false) => {
+                let rod = &model.bodies[b1];
+                let j = rod
+                    .joint
+                    .as_ref()
+                    .filter(|j| j.kind == JointKind::Ball && fate[b1] == Fate::Lumped);
+                let Some(j) = j else {
+                    return Err(format!(
+                        "distance `{}`: `{}` must be a lumped ball-jointed rod",
+                        d.name, rod.name
+                    ));
+                };
+                // The pivot (ball centre) on the rod's kept ancestor; the anchor's partner on body2
+                // is where it sits at qpos0 (MuJoCo's rule for `connect`).
+                let ka = anchor(b1);
+                let kb = anchor(b2);
+                if matches!(fate[b2], Fate::Lumped) {
+                    return Err(format!(
+                        "distance `{}`: body2 `{}` must not be lumped",
+                        d.name, c.body2
+                    ));
+                }
+                let pivot_w = world[b1].apply(&j.pos);
+                let pos_a = world[ka].inverse().apply(&pivot_w);
+                let p2_local = world0[b2].inverse().apply(&world0[b1].apply(&c.anchor));
+                let pos_b = world[kb].inverse().apply(&world[b2].apply(&p2_local));
+                distance.push(DistanceLoop {
+                    name: d.name.clone(),
+                    body_a: model.bodies[ka].name.clone(),
+                    pos_a: pos_a.into(),
+                    body_b: model.bodies[kb].name.clone(),
+                    pos_b: pos_b.into(),
+                    length: (c.anchor - j.pos).norm(),
+                });
+            }
+        }
+    }
+    for d in &recipe.distance {
+        if !model.connects.iter().any(|c| c.body1 == d.rod) {
+            return Err(format!(
+                "distance `{}`: no connect equality has body1 `{}`",
+                d.name, d.rod
+            ));
+        }
+    }
+    for p in &recipe.point {
+        let b = model
+            .index(&p.body)
+            .ok_or_else(|| format!("point `{}`: unknown body `{}`", p.name, p.body))?;
+        if fate[b] != Fate::Kept {
+            return Err(format!("point `{}`: body `{}` is not kept", p.name, p.body));
+        }
+    }
+    Ok(RobotSpec {
+        name: recipe.name.clone(),
+        source: recipe.mjcf.clone(),
+        source_sha256: sha.to_string(),
+        gravity: model.gravity.into(),
+        body: spec_bodies,
+        point: recipe.point.clone(),
+        distance,
+    })
+}
+
+/// Total mass, centre of mass and inertia about it (parallel-axis theorem).
+fn combine(parts: &[(f64, Vector3<f64>, Matrix3<f64>)]) -> (f64, Vector3<f64>, Matrix3<f64>) {
+    let mass: f64 = parts.iter().map(|p| p.0).sum();
+    let com = parts.iter().map(|p| p.1 * p.0).sum::<Vector3<f64>>() / mass;
+    let mut inertia = Matrix3::zeros();
+    for (m, c, i) in parts {
+        let d = c - com;
+        inertia += i + (Matrix3::identity() * d.dot(&d) - d * d.transpose()) * *m;
+    }
+    // Exact symmetry (rounding in the sum can leave 1e-19 asymmetries).
+    inertia = (inertia + inertia.transpose()) * 0.5;
+    (mass, com, inertia)
+}
+
+fn render_spec(spec: &RobotSpec, recipe_rel: &str) -> Result<String, String> {
+    let body = toml::to_string(spec).map_err(|e| format!("serialising the spec: {e}"))?;
+    Ok(format!(
+        "# @generated by `cassie-codegen import {recipe_rel}` from {} -- DO NOT EDIT BY HAND;\n\
+         # change the recipe (or the MJCF) and re-import. Frames and angles follow MuJoCo (radians).\n\n{body}",
+        spec.source
+    ))
+}
