@@ -836,7 +836,7 @@ mod tests {
                 for (&r, &c) in sym.k_row.iter().zip(&sym.k_col) {
                     kval.push(k[r][c]);
                 }
-                let mut f = Ldl::new(&p);
+                let mut f = Ldl::new(&p).unwrap();
                 f.factor(&p, &kval, 0.0, 1e-7).unwrap();
                 for j in 0..nk {
                     assert!((f.d()[j] - d[j]).abs() <= 1e-10 * d[j].abs());

@@ -1,74 +1,156 @@
-//! Side-by-side timing of the MPC QP solvers on the QP sequence of the mode-switch scenario
-//! (reduced model): the generated interior-point solver, Clarabel with in-place data updates
-//! and OSQP warm-started, each on the same instances, with medians, p95 and ratios printed in
-//! one run (ratios are against the generated solver).
+//! Side-by-side timing of the QP solvers, in one run: the generated interior-point solver,
+//! Clarabel with in-place data updates, and OSQP 0.6, each on the same instances, with medians,
+//! p95 and ratios (other solver's median / the generated solver's median) printed per group.
+//!
+//! Groups:
+//! - the QP sequence of the mode-switch scenario (reduced model), one group per MPC instance;
+//! - the `LIPMWALK` and `WHLIPBAL` families of `../shared/qp-benchmarks` (structure built from
+//!   the family's pattern, as `cassie-codegen qp-family` does).
+//!
+//! Each group is timed *cold* (every QP solved from scratch: OSQP without warm start; Clarabel
+//! and the IPM always start cold) and as a *warm sequence* (QPs in order, each warm-started from
+//! the previous solution where the method supports it: OSQP `warm_start`, the IPM's
+//! `IpmSettings::warm_start`). Accuracy columns compare every solver's objective with
+//! Clarabel's, and give the generated solution's primal residual and duality gap on the
+//! original data (the 1e-6 bounds).
 //!
 //! `cargo bench -p cassie-tests --bench mpc_qp` (release). Not a test: timings on shared
-//! machines are noisy; the numbers go into notes, never into assertions.
+//! machines are noisy; the numbers go into notes, never into assertions. For development,
+//! `MPC_QP_ONLY=generated` times only the generated solver and `MPC_QP_GROUPS=stand,LIPM`
+//! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
+//! overrides the warm-start margin.
 
+use cassie_codegen::kkt::dense_values;
+use cassie_codegen::qp_family;
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::{ClarabelQp, IpmSolver, QpStructure, QpValues};
+use cassie_support::ipm::IpmSettings;
+use cassie_support::{ClarabelQp, IpmSolver, KktTables, QpStructure, QpValues};
 use osqp::{CscMatrix, Problem, Settings, Status};
 use runtime::scenario::Scenario;
 use std::borrow::Cow;
 use std::path::Path;
 use std::time::Instant;
 
-/// At most this many QPs per instance are timed (the sequence is subsampled evenly).
-const MAX_QPS: usize = 600;
+/// At most this many QPs per MPC instance are timed (the sequence is subsampled evenly).
+const MAX_QPS: usize = 100_000;
+/// Passes over a benchmark family's 15 instances (each pass is one warm sequence).
+const FAMILY_PASSES: usize = 40;
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     let n = sorted.len();
     sorted[((p / 100.0 * n as f64).ceil() as usize).clamp(1, n) - 1]
 }
 
+/// Timings and objectives of one solver over a group (`passes` passes over `qps`).
 struct Timing {
-    name: &'static str,
+    name: String,
     us: Vec<f64>,
     objective: Vec<f64>,
     failures: usize,
+    /// Generated solver only: worst primal residual and gap on the original data.
+    primal: f64,
+    gap: f64,
+    iterations: Vec<u32>,
 }
 
 impl Timing {
+    fn new(name: &str) -> Self {
+        Self {
+            name: name.to_string(),
+            us: vec![],
+            objective: vec![],
+            failures: 0,
+            primal: 0.0,
+            gap: 0.0,
+            iterations: vec![],
+        }
+    }
     fn median(&self) -> f64 {
         percentile(&self.us, 50.0)
     }
 }
 
-fn time_clarabel(s: &'static QpStructure, qps: &[QpValues]) -> Timing {
-    let mut solver = ClarabelQp::new(s, &qps[0], Limits::default()).expect("clarabel setup");
-    let mut t = Timing {
-        name: "clarabel (in-place update)",
-        us: vec![],
-        objective: vec![],
-        failures: 0,
+/// `(primal residual / max(1, |b|), |x'Px + q'x + b'z| / max(1, |f|))` on the original data.
+fn primal_and_gap(s: &QpStructure, v: &QpValues, x: &[f64], z: &[f64]) -> (f64, f64) {
+    let mut px = vec![0.0; s.n];
+    let mut ax = vec![0.0; s.m];
+    for c in 0..s.n {
+        for k in s.p_colptr[c]..s.p_colptr[c + 1] {
+            let r = s.p_rowval[k];
+            px[r] += v.p[k] * x[c];
+            if r != c {
+                px[c] += v.p[k] * x[r];
+            }
+        }
+        for k in s.a_colptr[c]..s.a_colptr[c + 1] {
+            ax[s.a_rowval[k]] += v.a[k] * x[c];
+        }
+    }
+    let viol = (0..s.m)
+        .map(|i| {
+            let r = ax[i] - v.b[i];
+            if i < s.n_eq { r.abs() } else { r.max(0.0) }
+        })
+        .fold(0.0, f64::max);
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let (xpx, qx, bz) = (dot(x, &px), dot(x, &v.q), dot(&v.b, z));
+    let f = 0.5 * xpx + qx;
+    let bmax = v.b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
+    (viol / bmax, (xpx + qx + bz).abs() / f.abs().max(1.0))
+}
+
+fn time_generated(
+    s: &'static QpStructure,
+    tables: &'static KktTables,
+    qps: &[QpValues],
+    passes: usize,
+    warm: bool,
+) -> Timing {
+    let mut settings = IpmSettings {
+        warm_start: warm,
+        ..IpmSettings::from(Limits::default())
     };
-    for v in qps {
-        let start = Instant::now();
-        let info = solver.solve(v).expect("clarabel solve");
-        t.us.push(start.elapsed().as_secs_f64() * 1e6);
-        t.objective.push(info.objective);
-        t.failures += usize::from(!info.status.is_usable());
+    if let Some(m) = std::env::var("MPC_QP_MARGIN")
+        .ok()
+        .and_then(|m| m.parse().ok())
+    {
+        settings.warm_start_margin = m;
+    }
+    let mut solver = IpmSolver::with_settings(s, tables, settings).expect("ipm setup");
+    let mut t = Timing::new(if warm {
+        "generated IPM, warm sequence"
+    } else {
+        "generated IPM, cold"
+    });
+    for pass in 0..passes {
+        for v in qps {
+            let start = Instant::now();
+            let info = solver.solve(v).expect("ipm solve");
+            t.us.push(start.elapsed().as_secs_f64() * 1e6);
+            t.objective.push(info.objective);
+            t.failures += usize::from(!info.status.is_usable());
+            t.iterations.push(info.iterations);
+            if pass == 0 {
+                let (p, g) = primal_and_gap(s, v, solver.x(), solver.z());
+                t.primal = t.primal.max(p);
+                t.gap = t.gap.max(g);
+            }
+        }
     }
     t
 }
 
-fn time_generated(mpc: &'static cassie_generated::mpc::Mpc, qps: &[QpValues]) -> Timing {
-    let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
-    let mut solver =
-        IpmSolver::with_limits(&mpc.structure, tables, Limits::default()).expect("ipm setup");
-    let mut t = Timing {
-        name: "generated IPM (this project)",
-        us: vec![],
-        objective: vec![],
-        failures: 0,
-    };
-    for v in qps {
-        let start = Instant::now();
-        let info = solver.solve(v).expect("ipm solve");
-        t.us.push(start.elapsed().as_secs_f64() * 1e6);
-        t.objective.push(info.objective);
-        t.failures += usize::from(!info.status.is_usable());
+fn time_clarabel(s: &'static QpStructure, qps: &[QpValues], passes: usize) -> Timing {
+    let mut solver = ClarabelQp::new(s, &qps[0], Limits::default()).expect("clarabel setup");
+    let mut t = Timing::new("clarabel (in-place update)");
+    for _ in 0..passes {
+        for v in qps {
+            let start = Instant::now();
+            let info = solver.solve(v).expect("clarabel solve");
+            t.us.push(start.elapsed().as_secs_f64() * 1e6);
+            t.objective.push(info.objective);
+            t.failures += usize::from(!info.status.is_usable());
+        }
     }
     t
 }
@@ -102,13 +184,21 @@ fn bounds(s: &QpStructure, v: &QpValues) -> (Vec<f64>, Vec<f64>) {
     (l, v.b.clone())
 }
 
-fn time_osqp(s: &'static QpStructure, qps: &[QpValues], eps: f64) -> Timing {
+/// OSQP at tolerance `eps`, `P`/`A` updated in place only when they change (the families'
+/// matrices are constant, the MPC's are not), warm-started from the previous solution or not.
+fn time_osqp(
+    s: &'static QpStructure,
+    qps: &[QpValues],
+    passes: usize,
+    eps: f64,
+    warm: bool,
+) -> Timing {
     let settings = Settings::default()
         .verbose(false)
         .eps_abs(eps)
         .eps_rel(eps)
         .polish(true)
-        .warm_start(true)
+        .warm_start(warm)
         .max_iter(20_000);
     let (l, u) = bounds(s, &qps[0]);
     let mut prob = Problem::new(
@@ -120,92 +210,161 @@ fn time_osqp(s: &'static QpStructure, qps: &[QpValues], eps: f64) -> Timing {
         &settings,
     )
     .expect("osqp setup");
-    let mut t = Timing {
-        name: "osqp 0.6 (warm start)",
-        us: vec![],
-        objective: vec![],
-        failures: 0,
-    };
-    for v in qps {
-        let (l, u) = bounds(s, v);
-        let start = Instant::now();
-        prob.update_P_A(
-            csc(s.n, s.p_colptr, s.p_rowval, &v.p),
-            csc(s.m, s.a_colptr, s.a_rowval, &v.a),
-        );
-        prob.update_lin_cost(&v.q);
-        prob.update_bounds(&l, &u);
-        let status = prob.solve();
-        t.us.push(start.elapsed().as_secs_f64() * 1e6);
-        match status {
-            Status::Solved(sol) => t.objective.push(sol.obj_val()),
-            other => {
-                t.failures += 1;
-                t.objective
-                    .push(other.solution().map_or(f64::NAN, |sol| sol.obj_val()));
+    let mut t = Timing::new(&format!(
+        "osqp 0.6 {}, eps {eps:.0e}",
+        if warm { "warm sequence" } else { "cold" }
+    ));
+    let mut last = &qps[0];
+    for _ in 0..passes {
+        for v in qps {
+            let (l, u) = bounds(s, v);
+            let start = Instant::now();
+            if v.p != last.p || v.a != last.a {
+                prob.update_P_A(
+                    csc(s.n, s.p_colptr, s.p_rowval, &v.p),
+                    csc(s.m, s.a_colptr, s.a_rowval, &v.a),
+                );
+            }
+            prob.update_lin_cost(&v.q);
+            prob.update_bounds(&l, &u);
+            let status = prob.solve();
+            t.us.push(start.elapsed().as_secs_f64() * 1e6);
+            last = v;
+            match status {
+                Status::Solved(sol) => t.objective.push(sol.obj_val()),
+                other => {
+                    t.failures += 1;
+                    t.objective
+                        .push(other.solution().map_or(f64::NAN, |sol| sol.obj_val()));
+                }
             }
         }
     }
     t
 }
 
-fn report(instance: &str, n: usize, m: usize, timings: &mut [Timing]) {
+fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
     for t in timings.iter_mut() {
         t.us.sort_by(f64::total_cmp);
+        t.iterations.sort_unstable();
     }
-    let reference = timings[0].median();
+    // Ratios and objective differences are against the first row of each mode (the generated
+    // solver) and against Clarabel respectively.
+    let clarabel = timings.iter().position(|t| t.name.starts_with("clarabel"));
     println!(
-        "\n{instance}: n = {n}, m = {m}, {} QPs",
-        timings[0].us.len()
+        "\n{group}: n = {}, m = {}, {count} QPs x {} timed solves each",
+        s.n,
+        s.m,
+        timings[0].us.len() / count.max(1)
     );
     println!(
-        "  {:<30} {:>10} {:>10} {:>10} {:>9} {:>8} {:>12}",
-        "solver", "median us", "p95 us", "max us", "failures", "ratio", "max |df|/|f|"
+        "  {:<34} {:>9} {:>9} {:>9} {:>5} {:>5} {:>9} {:>12}",
+        "solver", "median us", "p95 us", "max us", "iter", "fail", "ratio", "max|df|/|f|"
     );
+    let mut reference = timings[0].median();
     for t in timings.iter() {
-        let rel = t
-            .objective
-            .iter()
-            .zip(&timings[0].objective)
-            .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
-            .fold(0.0, f64::max);
+        if t.name.starts_with("generated") {
+            reference = t.median();
+        }
+        let rel = clarabel.map_or(f64::NAN, |c| {
+            t.objective
+                .iter()
+                .zip(&timings[c].objective)
+                .map(|(a, b)| (a - b).abs() / b.abs().max(1.0))
+                .fold(0.0, f64::max)
+        });
+        let iters = if t.iterations.is_empty() {
+            "-".to_string()
+        } else {
+            t.iterations[t.iterations.len() / 2].to_string()
+        };
         println!(
-            "  {:<30} {:>10.1} {:>10.1} {:>10.1} {:>9} {:>7.2}x {:>12.2e}",
+            "  {:<34} {:>9.1} {:>9.1} {:>9.1} {:>5} {:>5} {:>8.2}x {:>12.2e}",
             t.name,
             t.median(),
             percentile(&t.us, 95.0),
             t.us.last().copied().unwrap_or(0.0),
+            iters,
             t.failures,
             t.median() / reference,
             rel
         );
+        if t.name.starts_with("generated") {
+            println!(
+                "  {:<34} primal residual {:.1e}, gap {:.1e} (worst)",
+                "", t.primal, t.gap
+            );
+        }
     }
+}
+
+/// Times one group: cold (generated, Clarabel, OSQP cold) and warm sequence (generated, OSQP
+/// warm); Clarabel has no warm start, so its row serves both modes.
+fn run_group(
+    group: &str,
+    s: &'static QpStructure,
+    tables: &'static KktTables,
+    qps: &[QpValues],
+    passes: usize,
+) {
+    let only_generated = std::env::var("MPC_QP_ONLY").is_ok_and(|v| v == "generated");
+    let mut cold = vec![time_generated(s, tables, qps, passes, false)];
+    let mut warm = vec![time_generated(s, tables, qps, passes, true)];
+    if !only_generated {
+        cold.push(time_clarabel(s, qps, passes));
+        for eps in [1e-5, 1e-6] {
+            cold.push(time_osqp(s, qps, passes, eps, false));
+        }
+        warm.push(time_clarabel(s, qps, passes));
+        for eps in [1e-5, 1e-6] {
+            warm.push(time_osqp(s, qps, passes, eps, true));
+        }
+    }
+    report(&format!("{group} [cold]"), s, qps.len(), &mut cold);
+    report(&format!("{group} [warm sequence]"), s, qps.len(), &mut warm);
+}
+
+fn selected(group: &str) -> bool {
+    std::env::var("MPC_QP_GROUPS").map_or(true, |g| g.split(',').any(|w| group.contains(w)))
 }
 
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    println!(
+        "ratios: solver median / generated IPM median of the same mode; max|df|/|f| vs Clarabel"
+    );
     let sc = Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
         .unwrap_or_else(|e| panic!("{e}"));
     let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
     planner.record_qps();
     let result = runtime::lipm::run_with(&sc, &mut planner, |_| {});
     println!(
-        "mode_switch (lipm): {} ticks, {} MPC solves recorded; ratios are median / first row's median",
+        "mode_switch (lipm): {} ticks, {} MPC solves recorded",
         result.log.records.len(),
         result.solves.len()
     );
     for (mpc, qps) in planner.take_recorded() {
+        let s = &mpc.structure;
+        if !selected(s.name) {
+            continue;
+        }
         let stride = qps.len().div_ceil(MAX_QPS);
         let qps: Vec<QpValues> = qps.into_iter().step_by(stride).collect();
-        let s = &mpc.structure;
-        let mut timings = vec![
-            time_generated(mpc, &qps),
-            time_clarabel(s, &qps),
-            time_osqp(s, &qps, 1e-5),
-            time_osqp(s, &qps, 1e-6),
-        ];
-        timings[2].name = "osqp 0.6 warm, eps 1e-5";
-        timings[3].name = "osqp 0.6 warm, eps 1e-6";
-        report(s.name, s.n, s.m, &mut timings);
+        let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
+        run_group(&format!("mode_switch {}", s.name), s, tables, &qps, 1);
+    }
+    let families = qp_family::load(&[qp_family::default_benchmark_dir(&root)])
+        .unwrap_or_else(|e| panic!("{e}"));
+    for (family, inst) in families {
+        if !selected(&family) {
+            continue;
+        }
+        let (s, tables) =
+            qp_family::family_solver(&family, &inst).unwrap_or_else(|e| panic!("{e}"));
+        let qps: Vec<QpValues> = inst
+            .iter()
+            .map(|b| dense_values(s, &b.p, &b.q, &b.g, &b.h).unwrap_or_else(|e| panic!("{e}")))
+            .collect();
+        run_group(&family, s, tables, &qps, FAMILY_PASSES);
     }
 }

@@ -518,7 +518,7 @@ fn the_solve_allocates_nothing() {
         // An infeasible variant exercises the other exits.
         b.b[s.m - 1] = -1e3;
         b.b[s.m - 2] = -1e3;
-        let mut statuses = Vec::with_capacity(3);
+        let mut statuses = Vec::with_capacity(8);
         let count = allocations_in(|| {
             for v in [&a, &b] {
                 let info = ipm.solve(v).unwrap();
@@ -527,6 +527,25 @@ fn the_solve_allocates_nothing() {
         });
         assert_eq!(count, 0, "{}: solve made {count} heap allocations", s.name);
         assert_eq!(statuses[0], SolveStatus::Solved, "{}", s.name);
+        // Warm-started: the warm path, and its cold retry on the infeasible variant.
+        ipm.set_settings(IpmSettings {
+            warm_start: true,
+            ..IpmSettings::default()
+        });
+        ipm.solve(&a).unwrap();
+        let count = allocations_in(|| {
+            for v in [&a, &b, &a] {
+                let info = ipm.solve(v).unwrap();
+                statuses.push(info.status);
+            }
+        });
+        assert_eq!(count, 0, "{}: warm solves allocated {count} times", s.name);
+        assert_eq!(
+            statuses[statuses.len() - 1],
+            SolveStatus::Solved,
+            "{}",
+            s.name
+        );
         // And with iterative refinement on every solve.
         ipm.set_settings(IpmSettings {
             refine_always: true,
@@ -682,4 +701,192 @@ fn iteration_cap_and_time_budget_are_typed_outcomes() {
     );
     ipm.set_settings(IpmSettings::default());
     assert_eq!(ipm.solve(&values).unwrap().status, SolveStatus::Solved);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Property tests on random instances of each structure (fixed seeds, so a failure reproduces).
+
+/// Random MPC parameters: every instance, solved cold and as a warm-started sequence (each
+/// draw a small drift of the previous one, as between two 200 Hz solves, with an occasional
+/// fresh draw as a jump), matches Clarabel to the 1e-6 bounds; warm starting changes neither
+/// status nor solution beyond the tolerance.
+#[test]
+fn property_random_mpc_parameters_cold_and_warm() {
+    let mut failures = Vec::new();
+    let (mut warm_used, mut warm_iters) = (0, 0);
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let mut rng = ChaCha8Rng::seed_from_u64(0x5eed + ii as u64);
+        let mut input = scenario(mpc, &mut rng);
+        let mut values = mpc.values(&input);
+        let mut clarabel = ClarabelQp::new(s, &values, Limits::default()).unwrap();
+        let mut cold = IpmSolver::new(s, generated_tables(mpc)).unwrap();
+        let mut warm = IpmSolver::with_settings(
+            s,
+            generated_tables(mpc),
+            IpmSettings {
+                warm_start: true,
+                ..IpmSettings::default()
+            },
+        )
+        .unwrap();
+        for trial in 0..4 {
+            if trial == 3 {
+                input = scenario(mpc, &mut rng);
+            } else if trial > 0 {
+                // Drift: the state moves a little, the references shift with it.
+                for x in &mut input.x0 {
+                    *x += rng.random_range(-0.01..0.01);
+                }
+            }
+            (mpc.update)(&input, &mut values);
+            let tag = format!("{} draw {trial}", s.name);
+            compare(&tag, s, &values, &mut cold, &mut clarabel, &mut failures);
+            let (iw, _, _, _) = compare(
+                &format!("{tag} (warm)"),
+                s,
+                &values,
+                &mut warm,
+                &mut clarabel,
+                &mut failures,
+            );
+            if trial > 0 && warm.stats().warm_started {
+                warm_used += 1;
+                warm_iters += iw;
+            }
+            let dx = cold
+                .x()
+                .iter()
+                .zip(warm.x())
+                .fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
+            if dx > 1e-3 * inf_norm(cold.x()).max(1.0) {
+                failures.push(format!("{tag}: warm and cold solutions differ by {dx:.1e}"));
+            }
+        }
+    }
+    println!("{warm_used} draws solved from a warm start, {warm_iters} iterations in total");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    // The drifts are small: most must have been solved warm (else the warm path went untested).
+    assert!(
+        warm_used >= 18,
+        "only {warm_used} of 27 draws were solved warm"
+    );
+}
+
+/// Random MPC parameters with one random hard constraint made contradictory (a reachability
+/// upper/lower pair, x or y, any node): always reported primal infeasible, cold and warm (the
+/// warm solver has just solved a feasible draw), with a certificate naming reachability.
+#[test]
+fn property_random_infeasible_mpc_instances_are_reported() {
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let mut rng = ChaCha8Rng::seed_from_u64(0xbad + ii as u64);
+        let upper: Vec<usize> = (0..s.m)
+            .filter(|&r| {
+                s.row_names[r].starts_with("reachability.") && s.row_names[r].contains(".upper[")
+            })
+            .collect();
+        let mut warm = IpmSolver::with_settings(
+            s,
+            generated_tables(mpc),
+            IpmSettings {
+                warm_start: true,
+                ..IpmSettings::default()
+            },
+        )
+        .unwrap();
+        for trial in 0..3 {
+            let mut values = mpc.values(&scenario(mpc, &mut rng));
+            assert_eq!(warm.solve(&values).unwrap().status, SolveStatus::Solved);
+            let row = upper[rng.random_range(0..upper.len())];
+            let r1 = rng.random_range(-0.5..0.5);
+            values.b[row] = r1;
+            values.b[row + 1] = -r1 - rng.random_range(1e-3..0.5);
+            let info = warm.solve(&values).unwrap();
+            assert_eq!(
+                info.status,
+                SolveStatus::PrimalInfeasible,
+                "{} trial {trial}: {}",
+                s.name,
+                s.row_names[row]
+            );
+            assert!(
+                warm.infeasible_constraints()
+                    .contains(&"constraints.reachability"),
+                "{}: {:?}",
+                s.name,
+                warm.infeasible_constraints()
+            );
+        }
+    }
+}
+
+/// Random perturbations of the benchmark families (values only, the family's pattern kept):
+/// `q`, `h` and the stored entries of `G` perturbed, `P` made larger by a random non-negative
+/// diagonal (stays positive semidefinite). Feasible ones match Clarabel; ones with a pair of
+/// opposite rows made contradictory are reported primal infeasible.
+#[test]
+fn property_random_family_perturbations() {
+    let mut failures = Vec::new();
+    let mut rng = ChaCha8Rng::seed_from_u64(0xfa11);
+    for (family, inst) in benchmark_families() {
+        let (s, tables) = family_solver(&family, &inst);
+        let v0 = dense_values(s, &inst[0].p, &inst[0].q, &inst[0].g, &inst[0].h).unwrap();
+        let mut clarabel = ClarabelQp::new(s, &v0, Limits::default()).unwrap();
+        let mut ipm = IpmSolver::new(s, tables).unwrap();
+        let g0 = &inst[0].g;
+        let pairs: Vec<(usize, usize)> = (0..s.m)
+            .flat_map(|i| (i + 1..s.m).map(move |j| (i, j)))
+            .filter(|&(i, j)| {
+                (0..s.n).all(|c| g0[i][c] == -g0[j][c]) && g0[i].iter().any(|&x| x != 0.0)
+            })
+            .collect();
+        for trial in 0..6 {
+            let b = &inst[rng.random_range(0..inst.len())];
+            let mut p = b.p.clone();
+            for (k, row) in p.iter_mut().enumerate() {
+                row[k] += rng.random_range(0.0..0.1) * row[k].abs().max(1e-3);
+            }
+            let q: Vec<f64> =
+                b.q.iter()
+                    .map(|x| x * rng.random_range(0.8..1.2) + rng.random_range(-0.1..0.1))
+                    .collect();
+            let g: Vec<Vec<f64>> =
+                b.g.iter()
+                    .map(|r| r.iter().map(|x| x * rng.random_range(0.95..1.05)).collect())
+                    .collect();
+            // Slack added to h keeps the perturbed instance feasible (the original is).
+            let h: Vec<f64> =
+                b.h.iter()
+                    .map(|x| x + rng.random_range(0.0..0.05))
+                    .collect();
+            let v = dense_values(s, &p, &q, &g, &h).unwrap();
+            compare(
+                &format!("{family} perturbed {trial}"),
+                s,
+                &v,
+                &mut ipm,
+                &mut clarabel,
+                &mut failures,
+            );
+            if !pairs.is_empty() {
+                // The same perturbation made infeasible: opposite rows (of the unperturbed G)
+                // with h_i + h_j < 0.
+                let (i, j) = pairs[rng.random_range(0..pairs.len())];
+                let mut h = h.clone();
+                h[i] = rng.random_range(-1.0..1.0);
+                h[j] = -h[i] - rng.random_range(1e-3..1.0);
+                let v = dense_values(s, &p, &q, &b.g, &h).unwrap();
+                let status = ipm.solve(&v).unwrap().status;
+                if status != SolveStatus::PrimalInfeasible {
+                    failures.push(format!("{family} infeasible {trial}: {status:?}"));
+                }
+            }
+        }
+        assert!(
+            !pairs.is_empty(),
+            "{family}: no opposite rows to contradict"
+        );
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
 }

@@ -38,9 +38,18 @@
 //!
 //! # Start
 //! Cold, like Clarabel: `x, z` from the KKT system with `H = I`, `s = -z`, both shifted into
-//! the cone interior. An interior-point method gains little from a warm start (the previous
-//! solution sits on the boundary, where the central path is ill-conditioned), so none is
-//! offered; the solve is deterministic in its data.
+//! the cone interior. With [`IpmSettings::warm_start`] a solve that follows a successful one
+//! starts instead from the previous solution (mapped into this solve's scaling, slacks and
+//! multipliers lifted to `warm_start_margin`), which skips the start's factorisation and, on
+//! the MPC sequences of a closed loop (consecutive QPs differ little), cuts the iterations from
+//! 13-14 to 3-6. A warm-started solve that does not end `Solved` is repeated cold, so warm
+//! starting changes the cost of a solve, never its outcome; the solve is deterministic in its
+//! data and the previous solution.
+//!
+//! # Per-iteration work
+//! One factorisation (the off-diagonal part of `K` is loaded into the factor once per solve,
+//! only the diagonal changes per iteration), one two-vector solve (the constant system and the
+//! affine direction share a pass over `L`) and one single solve (the corrector).
 //!
 //! The solve allocates nothing: every buffer is sized in [`IpmSolver::new`].
 
@@ -235,6 +244,11 @@ pub struct IpmSettings {
     pub equilibrate_max_iter: u32,
     pub equilibrate_min_scaling: f64,
     pub equilibrate_max_scaling: f64,
+    /// Start from the previous solve's solution (pushed into the cone interior by
+    /// `warm_start_margin`) when that solve succeeded; otherwise, and by default, cold.
+    pub warm_start: bool,
+    /// Smallest slack and multiplier (in the equilibrated scaling) of a warm start.
+    pub warm_start_margin: f64,
 }
 
 impl Default for IpmSettings {
@@ -267,6 +281,8 @@ impl Default for IpmSettings {
             equilibrate_max_iter: 5,
             equilibrate_min_scaling: 1e-4,
             equilibrate_max_scaling: 1e4,
+            warm_start: false,
+            warm_start_margin: 1e-4,
         }
     }
 }
@@ -305,6 +321,9 @@ pub struct IpmStats {
     pub dynamic_regularizations: u32,
     /// Whether iterative refinement was on (always, or switched on after a failed iteration).
     pub refined: bool,
+    /// Whether the solution came from a warm-started iteration (false when the warm start was
+    /// retried cold).
+    pub warm_started: bool,
 }
 
 /// A QP solver bound to one structure, with the interface the runtime switches on.
@@ -339,34 +358,39 @@ impl QpSolver for ClarabelQp {
 struct Kkt {
     t: &'static KktTables,
     ldl: Ldl,
+    /// `[diagonal; off-diagonal entries]`: the off-diagonal part is written once per solve
+    /// (and handed to the factor, which keeps it), the diagonal once per iteration.
     kval: Vec<f64>,
     /// The static regularisation currently on the diagonal.
     eps: f64,
     b: Vec<f64>,
     x: Vec<f64>,
+    /// Second right-hand side of the two-vector solve.
+    x_b: Vec<f64>,
     e: Vec<f64>,
     dx: Vec<f64>,
     refine_steps: u32,
 }
 
 impl Kkt {
-    fn new(t: &'static KktTables) -> Self {
+    fn new(t: &'static KktTables) -> Result<Self, String> {
         let nk = t.n_kkt();
-        Self {
+        Ok(Self {
             t,
-            ldl: Ldl::new(&t.ldl),
+            ldl: Ldl::new(&t.ldl)?,
             kval: vec![0.0; t.ldl.nnz_k()],
             eps: 0.0,
             b: vec![0.0; nk],
             x: vec![0.0; nk],
+            x_b: vec![0.0; nk],
             e: vec![0.0; nk],
             dx: vec![0.0; nk],
             refine_steps: 0,
-        }
+        })
     }
 
-    /// Scatters `P` and `A` into the value array; returns `P`'s diagonal in `p_diag` (the
-    /// diagonal is written per iteration by `set_diagonal`).
+    /// Scatters `P` and `A` into the value array (and the factor's constant part); returns
+    /// `P`'s diagonal in `p_diag` (the diagonal is written per iteration by `set_diagonal`).
     fn load(&mut self, s: &QpStructure, v: &QpValues, p_diag: &mut [f64]) {
         self.kval.fill(0.0);
         for (&pos, &a) in self.t.a_map.iter().zip(&v.a) {
@@ -382,6 +406,8 @@ impl Kkt {
                 }
             }
         }
+        let nk = self.t.n_kkt();
+        self.ldl.set_offdiagonal(&self.kval[nk..]);
     }
 
     /// Writes the diagonal `P_ii + eps` and `-(h_i + eps)`.
@@ -397,8 +423,9 @@ impl Kkt {
     }
 
     fn factor(&mut self, st: &IpmSettings) -> bool {
+        let nk = self.t.n_kkt();
         self.ldl
-            .factor(&self.t.ldl, &self.kval, st.dyn_reg_eps, st.dyn_reg_delta)
+            .factor_diagonal(&self.kval[..nk], st.dyn_reg_eps, st.dyn_reg_delta)
             .is_ok()
     }
 
@@ -416,6 +443,55 @@ impl Kkt {
         e.iter().fold(0.0, |m, v| m.max(v.abs()))
     }
 
+    /// `dst[iperm[i]] = [bx; bz][i]`
+    fn scatter(t: &KktTables, bx: &[f64], bz: &[f64], dst: &mut [f64]) {
+        let (ix, iz) = t.iperm.split_at(t.n);
+        for (&k, &v) in ix.iter().zip(bx) {
+            dst[k] = v;
+        }
+        for (&k, &v) in iz.iter().zip(bz) {
+            dst[k] = v;
+        }
+    }
+
+    /// `[outx; outz][i] = src[iperm[i]]`; returns whether every entry is finite.
+    fn gather(t: &KktTables, src: &[f64], outx: &mut [f64], outz: &mut [f64]) -> bool {
+        // The sum is finite exactly when every entry is (short of overflow).
+        let mut sum = 0.0;
+        let (ix, iz) = t.iperm.split_at(t.n);
+        for (o, &k) in outx.iter_mut().zip(ix) {
+            *o = src[k];
+            sum += *o;
+        }
+        for (o, &k) in outz.iter_mut().zip(iz) {
+            *o = src[k];
+            sum += *o;
+        }
+        sum.is_finite()
+    }
+
+    /// Solves `K [x; z] = [bx; bz]` and `K [x'; z'] = [bx'; bz']` in one pass over the factor,
+    /// without refinement. Returns false when a result is not finite.
+    #[allow(clippy::too_many_arguments)]
+    fn solve2_unrefined(
+        &mut self,
+        bx: &[f64],
+        bz: &[f64],
+        bx2: &[f64],
+        bz2: &[f64],
+        outx: &mut [f64],
+        outz: &mut [f64],
+        outx2: &mut [f64],
+        outz2: &mut [f64],
+    ) -> bool {
+        let t = self.t;
+        Self::scatter(t, bx, bz, &mut self.x);
+        Self::scatter(t, bx2, bz2, &mut self.x_b);
+        self.ldl.solve2(&mut self.x, &mut self.x_b);
+        let ok = Self::gather(t, &self.x, outx, outz);
+        Self::gather(t, &self.x_b, outx2, outz2) && ok
+    }
+
     /// Solves `K0 [x; z] = [bx; bz]` with the factors of `K` and iterative refinement.
     /// Returns false when the result is not finite.
     fn solve(
@@ -428,29 +504,14 @@ impl Kkt {
         outz: &mut [f64],
     ) -> bool {
         let t = self.t;
-        let n = t.n;
-        for (i, &v) in bx.iter().enumerate() {
-            self.b[t.iperm[i]] = v;
-        }
-        for (i, &v) in bz.iter().enumerate() {
-            self.b[t.iperm[n + i]] = v;
-        }
-        self.x.copy_from_slice(&self.b);
-        self.ldl.solve(&t.ldl, &mut self.x);
         if refine_steps == 0 {
-            // The sum is finite exactly when every entry is (short of overflow).
-            let mut sum = 0.0;
-            let (ix, iz) = t.iperm.split_at(n);
-            for (o, &k) in outx.iter_mut().zip(ix) {
-                *o = self.x[k];
-                sum += *o;
-            }
-            for (o, &k) in outz.iter_mut().zip(iz) {
-                *o = self.x[k];
-                sum += *o;
-            }
-            return sum.is_finite();
+            Self::scatter(t, bx, bz, &mut self.x);
+            self.ldl.solve(&mut self.x);
+            return Self::gather(t, &self.x, outx, outz);
         }
+        Self::scatter(t, bx, bz, &mut self.b);
+        self.x.copy_from_slice(&self.b);
+        self.ldl.solve(&mut self.x);
         let normb = self.b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         let mut e = std::mem::take(&mut self.e);
         let mut dx = std::mem::take(&mut self.dx);
@@ -463,7 +524,7 @@ impl Kkt {
             self.refine_steps += 1;
             let last = norme;
             dx.copy_from_slice(&e);
-            self.ldl.solve(&t.ldl, &mut dx);
+            self.ldl.solve(&mut dx);
             for (d, &x) in dx.iter_mut().zip(&self.x) {
                 *d += x;
             }
@@ -483,13 +544,7 @@ impl Kkt {
         }
         self.e = e;
         self.dx = dx;
-        for (i, o) in outx.iter_mut().enumerate() {
-            *o = self.x[t.iperm[i]];
-        }
-        for (i, o) in outz.iter_mut().enumerate() {
-            *o = self.x[t.iperm[n + i]];
-        }
-        finite
+        Self::gather(t, &self.x, outx, outz) && finite
     }
 }
 
@@ -626,7 +681,10 @@ pub struct IpmSolver {
     x1: Vec<f64>,
     z1: Vec<f64>,
     ds_const: Vec<f64>,
-    wx: Vec<f64>,
+    /// `P x2` (scratch of `tau_denominator`).
+    px2: Vec<f64>,
+    /// `-q` of the (scaled) data of the current solve.
+    neg_q: Vec<f64>,
     wz: Vec<f64>,
     x_out: Vec<f64>,
     z_out: Vec<f64>,
@@ -645,6 +703,8 @@ pub struct IpmSolver {
     e: Vec<f64>,
     einv: Vec<f64>,
     c: f64,
+    /// The last solve ended solved (or almost): `x_out, z_out, s_out` can seed a warm start.
+    warm_available: bool,
 }
 
 impl IpmSolver {
@@ -680,7 +740,7 @@ impl IpmSolver {
         Ok(Self {
             structure,
             settings,
-            kkt: Kkt::new(tables),
+            kkt: Kkt::new(tables).map_err(|reason| SolveError::BadStructure { qp, reason })?,
             p_diag: vec![0.0; n],
             h: vec![0.0; m],
             zinv: vec![0.0; m],
@@ -707,7 +767,8 @@ impl IpmSolver {
             x1: vec![0.0; n],
             z1: vec![0.0; m],
             ds_const: vec![0.0; m],
-            wx: vec![0.0; n],
+            px2: vec![0.0; n],
+            neg_q: vec![0.0; n],
             wz: vec![0.0; m],
             x_out: vec![0.0; n],
             z_out: vec![0.0; m],
@@ -723,6 +784,7 @@ impl IpmSolver {
             e: vec![1.0; m],
             einv: vec![1.0; m],
             c: 1.0,
+            warm_available: false,
         })
     }
 
@@ -799,7 +861,18 @@ impl IpmSolver {
             b: Vec::new(),
         };
         let scaled = std::mem::replace(&mut self.scaled, empty);
-        let status = self.run(&scaled, start);
+        let warm = self.settings.warm_start && self.warm_available;
+        let mut status = self.run(&scaled, start, warm);
+        self.stats.warm_started = warm;
+        if warm && status != Status::Solved && status != Status::TimeLimit {
+            // A warm start that does not end solved (a jump in the data, a start too close to
+            // the boundary) is retried cold, so warm starting never changes a solve's outcome,
+            // only its cost.
+            let iters = self.iterations;
+            status = self.run(&scaled, start, false);
+            self.iterations += iters;
+            self.stats.warm_started = false;
+        }
         self.scaled = scaled;
         let st = self.stats;
         let (status, objective) = match status {
@@ -854,6 +927,7 @@ impl IpmSolver {
         } else {
             status
         };
+        self.warm_available = status.is_usable();
         Ok(SolveInfo {
             status,
             iterations: self.iterations,
@@ -867,7 +941,7 @@ impl IpmSolver {
 
 // The iteration proper.
 impl IpmSolver {
-    fn run(&mut self, v: &QpValues, start: Instant) -> Status {
+    fn run(&mut self, v: &QpValues, start: Instant, warm: bool) -> Status {
         let s = self.structure;
         let (n_eq, m) = (s.n_eq, s.m);
         let st = self.settings;
@@ -878,29 +952,50 @@ impl IpmSolver {
         self.stats.refined = self.refine;
         self.kkt.load(s, v, &mut self.p_diag);
 
-        // Initial point: K(H = I) [x; z] = [-q; b], s = -z, shifted into the cone.
-        self.h[..n_eq].fill(0.0);
-        self.h[n_eq..].fill(1.0);
-        self.kkt.set_diagonal(&self.p_diag, &self.h, st.static_reg);
-        if !self.factor() {
-            return Status::NumericalError;
-        }
-        for (w, &q) in self.wx.iter_mut().zip(&v.q) {
+        for (w, &q) in self.neg_q.iter_mut().zip(&v.q) {
             *w = -q;
         }
-        let r = self.refine_steps();
-        if !self
-            .kkt
-            .solve(&st, r, &self.wx, &v.b, &mut self.it.x, &mut self.it.z)
-        {
-            return Status::NumericalError;
+        if warm {
+            // Warm: the previous solution in this solve's scaling (x / d, c z / e, e s), with
+            // slacks and multipliers of inequality rows lifted to the margin so the start is
+            // interior. The termination criteria are the same as cold.
+            let (c, mg) = (self.c, st.warm_start_margin);
+            for ((x, &xo), &d) in self.it.x.iter_mut().zip(&self.x_out).zip(&self.d) {
+                *x = xo / d;
+            }
+            for ((z, &zo), &e) in self.it.z.iter_mut().zip(&self.z_out).zip(&self.e) {
+                *z = zo * c / e;
+            }
+            for ((sv, &so), &e) in self.it.s.iter_mut().zip(&self.s_out).zip(&self.e) {
+                *sv = so * e;
+            }
+            self.it.s[..n_eq].fill(0.0);
+            for i in n_eq..m {
+                self.it.s[i] = self.it.s[i].max(mg);
+                self.it.z[i] = self.it.z[i].max(mg);
+            }
+        } else {
+            // Cold: K(H = I) [x; z] = [-q; b], s = -z, shifted into the cone.
+            self.h[..n_eq].fill(0.0);
+            self.h[n_eq..].fill(1.0);
+            self.kkt.set_diagonal(&self.p_diag, &self.h, st.static_reg);
+            if !self.factor() {
+                return Status::NumericalError;
+            }
+            let r = self.refine_steps();
+            if !self
+                .kkt
+                .solve(&st, r, &self.neg_q, &v.b, &mut self.it.x, &mut self.it.z)
+            {
+                return Status::NumericalError;
+            }
+            self.it.s[..n_eq].fill(0.0);
+            for i in n_eq..m {
+                self.it.s[i] = -self.it.z[i];
+            }
+            shift_to_interior(&mut self.it.s[n_eq..]);
+            shift_to_interior(&mut self.it.z[n_eq..]);
         }
-        self.it.s[..n_eq].fill(0.0);
-        for i in n_eq..m {
-            self.it.s[i] = -self.it.z[i];
-        }
-        shift_to_interior(&mut self.it.s[n_eq..]);
-        shift_to_interior(&mut self.it.z[n_eq..]);
         self.it.tau = 1.0;
         self.it.kappa = 1.0;
         self.prev.copy_from(&self.it);
@@ -1007,28 +1102,41 @@ impl IpmSolver {
         if !self.factor() {
             return Err(Status::FactorError);
         }
-        // Constant part of the embedding's solves.
-        for (w, &q) in self.wx.iter_mut().zip(&v.q) {
-            *w = -q;
-        }
-        if !self
-            .kkt
-            .solve(&st, r, &self.wx, &v.b, &mut self.x2, &mut self.z2)
-        {
-            return Err(Status::NumericalError);
-        }
-        let tau_den = self.tau_denominator(v);
-
-        // Affine (predictor) direction.
+        // Affine (predictor) right-hand side: rx, rz, s.z (so ds_const = s on inequality rows).
         self.rhs_x.copy_from_slice(&self.res.rx);
         self.rhs_z.copy_from_slice(&self.res.rz);
         self.rhs_s[..n_eq].fill(0.0);
         for i in n_eq..m {
             self.rhs_s[i] = self.it.s[i] * self.it.z[i];
         }
+        self.direction_rhs();
+        // The constant system K [x2; z2] = [-q; b] and the affine one, in one pass over the
+        // factor when unrefined.
+        let solved = if r == 0 {
+            self.kkt.solve2_unrefined(
+                &self.neg_q,
+                &v.b,
+                &self.rhs_x,
+                &self.wz,
+                &mut self.x2,
+                &mut self.z2,
+                &mut self.x1,
+                &mut self.z1,
+            )
+        } else {
+            self.kkt
+                .solve(&st, r, &self.neg_q, &v.b, &mut self.x2, &mut self.z2)
+                && self
+                    .kkt
+                    .solve(&st, r, &self.rhs_x, &self.wz, &mut self.x1, &mut self.z1)
+        };
+        if !solved {
+            return Err(Status::NumericalError);
+        }
+        let tau_den = self.tau_denominator(v);
         let rhs_tau = self.res.rtau;
         let rhs_kappa = self.it.tau * self.it.kappa;
-        if !self.direction(v, r, rhs_tau, rhs_kappa, tau_den) {
+        if !self.direction_finish(v, rhs_tau, rhs_kappa, tau_den) {
             return Err(Status::NumericalError);
         }
         let alpha_aff = self.step_length();
@@ -1050,7 +1158,12 @@ impl IpmSolver {
         }
         let rhs_tau = (1.0 - sigma) * self.res.rtau;
         let rhs_kappa = -sm + mcorr * self.step.tau * self.step.kappa + self.it.tau * self.it.kappa;
-        if !self.direction(v, r, rhs_tau, rhs_kappa, tau_den) {
+        self.direction_rhs();
+        if !self
+            .kkt
+            .solve(&st, r, &self.rhs_x, &self.wz, &mut self.x1, &mut self.z1)
+            || !self.direction_finish(v, rhs_tau, rhs_kappa, tau_den)
+        {
             return Err(Status::NumericalError);
         }
         let alpha = st.max_step_fraction * self.step_length();
@@ -1277,46 +1390,53 @@ impl IpmSolver {
     fn tau_denominator(&mut self, v: &QpValues) -> f64 {
         let s = self.structure;
         let tinv = 1.0 / self.it.tau;
-        // wx = xi - x2; wz's first n entries hold P wx (wx and x1 are free here).
-        for i in 0..s.n {
-            self.wx[i] = self.it.x[i] * tinv - self.x2[i];
+        // P x2 once; P (xi - x2) = (P x) / tau - P x2 from the residuals' P x.
+        sym_mul(s, &v.p, &self.x2, &mut self.px2);
+        let (mut q1, mut q2) = (0.0, 0.0);
+        for (((&x, &x2), &px), &px2) in self
+            .it
+            .x
+            .iter()
+            .zip(&self.x2)
+            .zip(&self.res.px)
+            .zip(&self.px2)
+        {
+            q1 += (x * tinv - x2) * (px * tinv - px2);
+            q2 += x2 * px2;
         }
-        sym_mul(s, &v.p, &self.wx, &mut self.x1);
-        let q1 = dot(&self.wx, &self.x1);
-        sym_mul(s, &v.p, &self.x2, &mut self.x1);
-        let q2 = dot(&self.x2, &self.x1);
         self.it.kappa * tinv - dot(&v.q, &self.x2) - dot(&v.b, &self.z2) + q1 - q2
     }
 
-    /// The step for the right-hand sides in `rhs_*` (Clarabel's reduced solve): `step`.
-    fn direction(
+    /// The reduced right-hand side of the step for `rhs_*` (Clarabel's reduced solve):
+    /// `ds_const = rhs_s / z`, `wz = ds_const - rhs_z`; the system is `K [x1; z1] = [rhs_x; wz]`.
+    fn direction_rhs(&mut self) {
+        let n_eq = self.structure.n_eq;
+        self.ds_const[..n_eq].fill(0.0);
+        self.wz[..n_eq]
+            .iter_mut()
+            .zip(&self.rhs_z[..n_eq])
+            .for_each(|(w, &r)| *w = -r);
+        for (((dc, w), (&rs, &zi)), &rz) in self.ds_const[n_eq..]
+            .iter_mut()
+            .zip(&mut self.wz[n_eq..])
+            .zip(self.rhs_s[n_eq..].iter().zip(&self.zinv[n_eq..]))
+            .zip(&self.rhs_z[n_eq..])
+        {
+            *dc = rs * zi;
+            *w = *dc - rz;
+        }
+    }
+
+    /// The step `step` from the solution `(x1, z1)` of the reduced system and `(x2, z2)`.
+    fn direction_finish(
         &mut self,
         v: &QpValues,
-        refine_steps: u32,
         rhs_tau: f64,
         rhs_kappa: f64,
         tau_den: f64,
     ) -> bool {
         let s = self.structure;
         let (n_eq, m) = (s.n_eq, s.m);
-        let st = self.settings;
-        self.ds_const[..n_eq].fill(0.0);
-        for i in n_eq..m {
-            self.ds_const[i] = self.rhs_s[i] * self.zinv[i];
-        }
-        for i in 0..m {
-            self.wz[i] = self.ds_const[i] - self.rhs_z[i];
-        }
-        if !self.kkt.solve(
-            &st,
-            refine_steps,
-            &self.rhs_x,
-            &self.wz,
-            &mut self.x1,
-            &mut self.z1,
-        ) {
-            return false;
-        }
         let (it, r) = (&self.it, &self.res);
         let tinv = 1.0 / it.tau;
         // 2 xi'P x1 = 2 (P x)'x1 / tau.

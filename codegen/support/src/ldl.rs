@@ -29,12 +29,12 @@
 //! The kernels are flat loops over these lists. The columns of the MPC's KKT factors are short
 //! (2.3 entries on average for the standing MPC), so nested per-column loops (an up-looking
 //! factorisation, CSC triangular solves) spend their time in mispredicted loop exits and in
-//! chains of dependent loads and stores through a work vector. With the flat kernels (and a
-//! flat residual in the caller) an interior-point iteration on that MPC went from 108 to 71 us
-//! on the development machine. The factorisation keeps one loop per column: the pivot of
-//! column `j` is final only when the updates of the columns before it are done; the updates use
-//! the unscaled column (`w = d_j l`), `t[(r_b, r_a)] -= w_a w_b / d_j`, and `L` is scaled in one
-//! pass at the end.
+//! chains of dependent loads and stores through a work vector. [`Ldl::new`] turns the tables
+//! into `u32` triples and pairs (one stream per kernel, a third of the bytes), and schedules
+//! the columns by elimination-tree level, so that neighbouring columns are independent and
+//! their pivot divisions and solve chains overlap. The right-looking updates use the unscaled
+//! column (`w = d_j l`), `t[(r_b, r_a)] -= w_a w_b / d_j`, and each column is scaled right after
+//! its updates.
 
 /// The symbolic factorisation: constant index arrays (see the module documentation).
 #[derive(Debug, Clone, Copy)]
@@ -148,52 +148,200 @@ pub enum LdlError {
     NonFinitePivot { index: usize },
 }
 
+/// Reads `v[i]` without a bounds check.
+///
+/// Every index the kernels below pass here comes from the flat tables built in [`Ldl::new`]
+/// from a pattern that [`LdlPattern::validate`] accepted (which checks each index against `n`
+/// and `nnz_l`), and the value arrays are allocated there with exactly those lengths, so the
+/// indices are in range by construction (re-checked by `debug_assert` in test builds).
+#[inline(always)]
+fn ld(v: &[f64], i: u32) -> f64 {
+    let i = i as usize;
+    debug_assert!(i < v.len());
+    // SAFETY: see above; `i < v.len()` is an invariant of the tables.
+    unsafe { *v.get_unchecked(i) }
+}
+
+/// `v[i] = x` without a bounds check (same invariant as [`ld`]).
+#[inline(always)]
+fn st(v: &mut [f64], i: u32, x: f64) {
+    let i = i as usize;
+    debug_assert!(i < v.len());
+    // SAFETY: see `ld`.
+    unsafe { *v.get_unchecked_mut(i) = x }
+}
+
 /// Numeric factors and work space for one pattern; built once, reused for every factorisation.
+///
+/// The pattern's tables are copied into flat `u32` arrays here (a third of the bytes of the
+/// `usize` tables, so factor and solves stream through L1 instead of L2): per column, its update
+/// triples `(target, a, b)`; per entry of `L`, its `(row, column)`.
 #[derive(Debug, Clone)]
 pub struct Ldl {
+    n: usize,
     /// `[D; L]`
     t: Vec<f64>,
+    /// `[0; off-diagonal entries of K scattered to their L positions]`: the part of `t` that is
+    /// the same in every factorisation of one matrix whose diagonal alone changes
+    /// ([`Ldl::set_offdiagonal`]); copied into `t` at the start of [`Ldl::factor_diagonal`].
+    t0: Vec<f64>,
     dinv: Vec<f64>,
-    /// Column of each entry of `L`, and the two operands (positions in `t`) of each update:
-    /// flat forms of the pattern, derived once here.
-    l_colind: Vec<usize>,
-    upd_a: Vec<usize>,
-    upd_b: Vec<usize>,
+    sign: Vec<f64>,
+    /// Position in `t` of each off-diagonal entry of `K`.
+    k_pos: Vec<u32>,
+    /// The columns in elimination order (the wavefront schedule of [`Ldl::new`]).
+    order: Vec<u32>,
+    /// Per column `j`: its updates `upd[col[j][0]..col[j][1]]` (`t[tg] -= t[a] t[b] / d_j`),
+    /// and its entries of `L`, `t[n + col[j][2] .. n + col[j][3]]`.
+    col: Vec<[u32; 4]>,
+    upd: Vec<[u32; 3]>,
+    /// `(row, column)` of each entry of `L`, in storage order (columns in `order`).
+    l_ij: Vec<[u32; 2]>,
+    /// Storage offset of each entry of `L` in pattern order (`l_colptr/l_rowind`).
+    new_pos: Vec<usize>,
     /// Pivots replaced by dynamic regularisation in the last factorisation.
     pub dynamic_regularizations: usize,
 }
 
 impl Ldl {
-    /// Work space for a validated pattern.
-    pub fn new(p: &LdlPattern<'_>) -> Self {
+    /// Work space for a pattern, which is validated here (the kernels rely on it).
+    pub fn new(p: &LdlPattern<'_>) -> Result<Self, String> {
+        p.validate()?;
         let n = p.n;
-        let mut l_colind = Vec::with_capacity(p.nnz_l());
-        let mut upd_a = Vec::with_capacity(p.upd_target.len());
-        let mut upd_b = Vec::with_capacity(p.upd_target.len());
+        let nt = n + p.nnz_l();
+        if u32::try_from(nt).is_err() {
+            return Err("factor too large for 32-bit indices".into());
+        }
+        let u = |x: usize| x as u32;
+        // Wavefront schedule: columns by their height in the elimination tree (leaves first),
+        // ties by index. Any order that eliminates children before parents gives the same
+        // factor; this one puts independent columns next to each other, so the pivot
+        // divisions and the solves' dependency chains of neighbouring columns overlap instead
+        // of waiting on each other (the etree of the MPC KKT is ~64 high for 456 columns).
+        let mut level = vec![0usize; n];
         for j in 0..n {
+            if let Some(&parent) = p.l_rowind[p.l_colptr[j]..p.l_colptr[j + 1]].first() {
+                level[parent] = level[parent].max(level[j] + 1);
+            }
+        }
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by_key(|&j| (level[j], j));
+        // L is stored column by column in that order: `new_pos[q]` is the storage offset of
+        // pattern entry `q`.
+        let mut new_pos = vec![0usize; p.nnz_l()];
+        let mut l_colptr = vec![0u32; n + 1];
+        let mut l_ij = Vec::with_capacity(p.nnz_l());
+        let mut next = 0;
+        for &j in &order {
+            l_colptr[j] = u(next);
             let (s, e) = (p.l_colptr[j], p.l_colptr[j + 1]);
-            l_colind.extend(std::iter::repeat_n(j, e - s));
+            for (pos, &row) in new_pos[s..e].iter_mut().zip(&p.l_rowind[s..e]) {
+                *pos = next;
+                l_ij.push([u(row), u(j)]);
+                next += 1;
+            }
+        }
+        let tpos = |x: usize| u(if x < n { x } else { n + new_pos[x - n] });
+        let mut upd_ptr = vec![0u32; n + 1];
+        let mut upd = Vec::with_capacity(p.upd_target.len());
+        for &j in &order {
+            upd_ptr[j] = u(upd.len());
+            let (s, e) = (p.l_colptr[j], p.l_colptr[j + 1]);
+            let mut k = p.upd_ptr[j];
             for a in s..e {
                 for b in a..e {
-                    upd_a.push(n + a);
-                    upd_b.push(n + b);
+                    upd.push([tpos(p.upd_target[k]), tpos(n + a), tpos(n + b)]);
+                    k += 1;
                 }
             }
         }
-        Self {
-            t: vec![0.0; n + p.nnz_l()],
+        // Column ranges are (start, start + count) in the new layout: keep the count per
+        // column through the `order` list.
+        let counts: Vec<u32> = (0..n)
+            .map(|j| u(p.l_colptr[j + 1] - p.l_colptr[j]))
+            .collect();
+        let upd_counts: Vec<u32> = (0..n).map(|j| u(p.upd_ptr[j + 1] - p.upd_ptr[j])).collect();
+        Ok(Self {
+            n,
+            t: vec![0.0; nt],
+            t0: vec![0.0; nt],
             dinv: vec![0.0; n],
-            l_colind,
-            upd_a,
-            upd_b,
+            sign: p.sign.iter().map(|&s| f64::from(s)).collect(),
+            k_pos: p.k_pos.iter().map(|&q| tpos(n + q)).collect(),
+            order: order.iter().map(|&j| u(j)).collect(),
+            col: (0..n)
+                .map(|j| {
+                    [
+                        upd_ptr[j],
+                        upd_ptr[j] + upd_counts[j],
+                        l_colptr[j],
+                        l_colptr[j] + counts[j],
+                    ]
+                })
+                .collect(),
+            upd,
+            l_ij,
+            new_pos,
             dynamic_regularizations: 0,
+        })
+    }
+
+    /// Dimension of the factored matrix.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Stores the off-diagonal values of `K` (`k_row/k_col` order) for the following
+    /// [`Ldl::factor_diagonal`] calls. Extra or missing values are ignored / left zero.
+    pub fn set_offdiagonal(&mut self, offdiag: &[f64]) {
+        self.t0.fill(0.0);
+        for (&pos, &v) in self.k_pos.iter().zip(offdiag) {
+            st(&mut self.t0, pos, v);
         }
     }
 
+    /// Factors `K = L D L'`, `K` the off-diagonal values of the last
+    /// [`Ldl::set_offdiagonal`] with diagonal `diag` (permuted order, length `n`). A pivot `d`
+    /// with `sign * d <= eps` becomes `sign * delta`.
+    pub fn factor_diagonal(&mut self, diag: &[f64], eps: f64, delta: f64) -> Result<(), LdlError> {
+        let n = self.n;
+        let t = &mut self.t[..];
+        t.copy_from_slice(&self.t0);
+        let m = n.min(diag.len());
+        t[..m].copy_from_slice(&diag[..m]);
+        let mut n_reg = 0;
+        for &j in &self.order {
+            let j = j as usize;
+            let mut dj = t[j];
+            if !dj.is_finite() {
+                return Err(LdlError::NonFinitePivot { index: j });
+            }
+            let s = self.sign[j];
+            if s * dj <= eps {
+                dj = s * delta;
+                n_reg += 1;
+            }
+            t[j] = dj;
+            let di = 1.0 / dj;
+            self.dinv[j] = di;
+            // Right-looking updates with the unscaled column, then the column is scaled: no
+            // later update reads it (updates of column j only target its etree ancestors).
+            let [us, ue, ls, le] = self.col[j];
+            for &[tg, a, b] in &self.upd[us as usize..ue as usize] {
+                let v = ld(t, tg) - ld(t, a) * ld(t, b) * di;
+                st(t, tg, v);
+            }
+            for l in &mut t[n + ls as usize..n + le as usize] {
+                *l *= di;
+            }
+        }
+        self.dynamic_regularizations = n_reg;
+        Ok(())
+    }
+
     /// Factors `K = L D L'` with `K`'s values `kval` laid out as `[diagonal; k_row/k_col
-    /// entries]`. A pivot `d` with `sign * d <= eps` becomes `sign * delta`.
-    ///
-    /// The pattern must be validated ([`LdlPattern::validate`]) and `kval.len() == p.nnz_k()`.
+    /// entries]` (`kval.len() == p.nnz_k()`, `p` the pattern this work space was built for).
+    /// A pivot `d` with `sign * d <= eps` becomes `sign * delta`.
     pub fn factor(
         &mut self,
         p: &LdlPattern<'_>,
@@ -201,68 +349,60 @@ impl Ldl {
         eps: f64,
         delta: f64,
     ) -> Result<(), LdlError> {
-        let n = p.n;
-        let (t, dinv) = (&mut self.t, &mut self.dinv);
-        t[..n].copy_from_slice(&kval[..n]);
-        t[n..].fill(0.0);
-        {
-            let lx = &mut t[n..];
-            for (&pos, &v) in p.k_pos.iter().zip(&kval[n..]) {
-                lx[pos] = v;
-            }
-        }
-        let mut n_reg = 0;
-        for j in 0..n {
-            let mut dj = t[j];
-            if !dj.is_finite() {
-                return Err(LdlError::NonFinitePivot { index: j });
-            }
-            let s = f64::from(p.sign[j]);
-            if s * dj <= eps {
-                dj = s * delta;
-                n_reg += 1;
-            }
-            t[j] = dj;
-            let di = 1.0 / dj;
-            dinv[j] = di;
-            let (us, ue) = (p.upd_ptr[j], p.upd_ptr[j + 1]);
-            for ((&tg, &a), &b) in p.upd_target[us..ue]
-                .iter()
-                .zip(&self.upd_a[us..ue])
-                .zip(&self.upd_b[us..ue])
-            {
-                t[tg] -= t[a] * di * t[b];
-            }
-        }
-        for (l, &j) in t[n..].iter_mut().zip(&self.l_colind) {
-            *l *= dinv[j];
-        }
-        self.dynamic_regularizations = n_reg;
-        Ok(())
+        let n = p.n.min(kval.len());
+        self.set_offdiagonal(&kval[n..]);
+        self.factor_diagonal(&kval[..n], eps, delta)
     }
 
-    /// Solves `L D L' x = b` in place (`b` in the permuted ordering).
-    pub fn solve(&self, p: &LdlPattern<'_>, b: &mut [f64]) {
-        let lx = &self.t[p.n..];
-        for ((&i, &j), &l) in p.l_rowind.iter().zip(&self.l_colind).zip(lx) {
-            b[i] -= l * b[j];
+    /// Solves `L D L' x = b` in place (`b` in the permuted ordering, length `n`).
+    pub fn solve(&self, b: &mut [f64]) {
+        let b = &mut b[..self.n];
+        let lx = &self.t[self.n..];
+        for (&[i, j], &l) in self.l_ij.iter().zip(lx) {
+            let v = ld(b, i) - l * ld(b, j);
+            st(b, i, v);
         }
         for (bj, &d) in b.iter_mut().zip(&self.dinv) {
             *bj *= d;
         }
-        for ((&i, &j), &l) in p.l_rowind.iter().zip(&self.l_colind).zip(lx).rev() {
-            b[j] -= l * b[i];
+        for (&[i, j], &l) in self.l_ij.iter().zip(lx).rev() {
+            let v = ld(b, j) - l * ld(b, i);
+            st(b, j, v);
+        }
+    }
+
+    /// Solves `L D L' x = b` for two right-hand sides in one pass over the factor (shared
+    /// index loads, two independent dependency chains).
+    pub fn solve2(&self, b1: &mut [f64], b2: &mut [f64]) {
+        let (b1, b2) = (&mut b1[..self.n], &mut b2[..self.n]);
+        let lx = &self.t[self.n..];
+        for (&[i, j], &l) in self.l_ij.iter().zip(lx) {
+            let v1 = ld(b1, i) - l * ld(b1, j);
+            let v2 = ld(b2, i) - l * ld(b2, j);
+            st(b1, i, v1);
+            st(b2, i, v2);
+        }
+        for ((x1, x2), &d) in b1.iter_mut().zip(b2.iter_mut()).zip(&self.dinv) {
+            *x1 *= d;
+            *x2 *= d;
+        }
+        for (&[i, j], &l) in self.l_ij.iter().zip(lx).rev() {
+            let v1 = ld(b1, j) - l * ld(b1, i);
+            let v2 = ld(b2, j) - l * ld(b2, i);
+            st(b1, j, v1);
+            st(b2, j, v2);
         }
     }
 
     /// The pivots `D` of the last factorisation.
     pub fn d(&self) -> &[f64] {
-        &self.t[..self.dinv.len()]
+        &self.t[..self.n]
     }
 
-    /// The values of `L` (pattern `l_colptr/l_rowind`) of the last factorisation.
-    pub fn l_values(&self) -> &[f64] {
-        &self.t[self.dinv.len()..]
+    /// The values of `L` in pattern order (`l_colptr/l_rowind`) of the last factorisation.
+    /// Diagnostic; allocates.
+    pub fn l_values(&self) -> Vec<f64> {
+        self.new_pos.iter().map(|&q| self.t[self.n + q]).collect()
     }
 }
 
@@ -479,7 +619,7 @@ mod tests {
             let o = Owned::from_dense(&a, sign.clone());
             let p = o.pattern();
             p.validate().unwrap();
-            let mut ldl = Ldl::new(&p);
+            let mut ldl = Ldl::new(&p).unwrap();
             ldl.factor(&p, &o.values(&a), 0.0, 1e-7).unwrap();
             assert_eq!(ldl.dynamic_regularizations, 0, "trial {trial}");
             // Inertia: the pivots have the signs of the blocks.
@@ -489,7 +629,7 @@ mod tests {
             let n = n1 + n2;
             let b: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
             let mut x = b.clone();
-            ldl.solve(&p, &mut x);
+            ldl.solve(&mut x);
             let reference = dense_solve(&a, &b);
             let scale = reference.iter().fold(1.0f64, |m, v| m.max(v.abs()));
             for i in 0..n {
@@ -500,6 +640,12 @@ mod tests {
                     reference[i]
                 );
             }
+            // The two-vector solve gives both solutions exactly as two single solves do.
+            let c: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let (mut y1, mut y2, mut yc) = (b.clone(), c.clone(), c.clone());
+            ldl.solve2(&mut y1, &mut y2);
+            ldl.solve(&mut yc);
+            assert_eq!((&y1, &y2), (&x, &yc), "trial {trial}");
             // Refactoring with other values over the same pattern reuses the work space.
             let scaled: Vec<Vec<f64>> = a
                 .iter()
@@ -507,7 +653,7 @@ mod tests {
                 .collect();
             ldl.factor(&p, &o.values(&scaled), 0.0, 1e-7).unwrap();
             let mut x2 = b.clone();
-            ldl.solve(&p, &mut x2);
+            ldl.solve(&mut x2);
             for i in 0..n {
                 assert!((2.0 * x2[i] - reference[i]).abs() <= 1e-9 * scale);
             }
@@ -521,7 +667,7 @@ mod tests {
         let a = vec![vec![0.0, 1.0], vec![1.0, 0.0]];
         let o = Owned::from_dense(&a, vec![1, -1]);
         let p = o.pattern();
-        let mut ldl = Ldl::new(&p);
+        let mut ldl = Ldl::new(&p).unwrap();
         ldl.factor(&p, &o.values(&a), 1e-13, 1e-7).unwrap();
         assert_eq!(ldl.dynamic_regularizations, 1);
         assert_eq!(ldl.d()[0], 1e-7);
