@@ -10,6 +10,7 @@ pub mod emit;
 pub mod emit_solver; // issue 4: IPM solver tables per instance
 pub mod kkt; // issue 4: KKT ordering + symbolic LDL' of the IPM solver
 pub mod mpc;
+pub mod osc; // issue 5: whole-body OSC QP structure, fill kernel, solver tables
 pub mod poly;
 pub mod qp;
 pub mod qp_family;
@@ -127,6 +128,7 @@ pub fn generate(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
         contents: emit::header(&files, &index_hash) + &index,
     });
     out.extend(generate_robots(root)?);
+    out.extend(generate_osc(root)?);
     out.sort_by(|a, b| a.rel_path.cmp(&b.rel_path));
     Ok(out)
 }
@@ -159,9 +161,68 @@ fn generate_robots(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
     Ok(out)
 }
 
+/// OSC specs under `<root>/specs/osc`, sorted (missing directory: none).
+pub fn osc_spec_files(root: &Path) -> std::io::Result<Vec<PathBuf>> {
+    let dir = root.join("specs/osc");
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    v.sort();
+    Ok(v)
+}
+
+/// Reads every OSC spec (and the robot spec it names) and generates its module.
+fn generate_osc(root: &Path) -> Result<Vec<GeneratedFile>, CodegenError> {
+    let io = |path: &Path| {
+        let path = path.display().to_string();
+        move |source| CodegenError::Io { path, source }
+    };
+    let mut out = Vec::new();
+    for f in osc_spec_files(root).map_err(io(&root.join("specs/osc")))? {
+        let rel = f
+            .strip_prefix(root)
+            .unwrap_or(&f)
+            .to_string_lossy()
+            .replace('\\', "/");
+        let text = std::fs::read_to_string(&f).map_err(io(&f))?;
+        let spec = osc::OscSpec::parse(&text, &rel).map_err(CodegenError::Robot)?;
+        let robot_rel = format!("{}/{}.toml", robot::ROBOT_SPEC_DIR, spec.robot);
+        let robot_path = root.join(&robot_rel);
+        let robot_text = std::fs::read_to_string(&robot_path).map_err(|e| {
+            CodegenError::Robot(format!("{rel}: robot `{}` ({robot_rel}): {e}", spec.robot))
+        })?;
+        let robot = robot::RobotSpec::parse(&robot_text, &robot_rel)
+            .map_err(|e| CodegenError::Robot(e.to_string()))?;
+        let mut h = Sha256::new();
+        h.update(text.as_bytes());
+        h.update(robot_text.as_bytes());
+        let hash: String = h.finalize().iter().map(|b| format!("{b:02x}")).collect();
+        for (path, body) in osc::files(&spec, &robot).map_err(CodegenError::Internal)? {
+            out.push(GeneratedFile {
+                rel_path: PathBuf::from(path),
+                contents: emit::header(&[&rel, &robot_rel], &hash) + &body,
+            });
+        }
+    }
+    Ok(out)
+}
+
 /// Directories holding generated files (each is scanned for orphans).
 fn output_dirs(root: &Path) -> Vec<PathBuf> {
     let mut dirs = vec![PathBuf::from(MPC_OUT_DIR)];
+    if let Ok(files) = osc_spec_files(root) {
+        for f in files {
+            if let Ok(text) = std::fs::read_to_string(&f)
+                && let Ok(spec) = osc::OscSpec::parse(&text, "")
+            {
+                dirs.push(PathBuf::from("generated/src").join(spec.name));
+            }
+        }
+    }
     if let Ok(files) = robot::spec_files(root) {
         for f in files {
             if let Some(stem) = f.file_stem().and_then(|s| s.to_str()) {
@@ -272,6 +333,15 @@ pub fn run_build_script(root: &Path) -> Result<(), String> {
         }
     }
     if let Ok(files) = robot::spec_files(root) {
+        for f in files {
+            println!("cargo:rerun-if-changed={}", f.display());
+        }
+    }
+    println!(
+        "cargo:rerun-if-changed={}",
+        root.join("specs/osc").display()
+    );
+    if let Ok(files) = osc_spec_files(root) {
         for f in files {
             println!("cargo:rerun-if-changed={}", f.display());
         }

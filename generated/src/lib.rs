@@ -11,3 +11,7 @@ pub mod mpc;
 /// The reduced Cassie model's kinematics and dynamics, from `specs/robot/cassie.toml`.
 #[rustfmt::skip]
 pub mod cassie;
+
+/// The whole-body OSC QP (structure, fill kernel, solver tables), from `specs/osc/osc.toml`.
+#[rustfmt::skip]
+pub mod osc;

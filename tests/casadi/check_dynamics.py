@@ -69,6 +69,7 @@ def main():
     quantities["contact_jac"] = jac_v(out["contact_pos"])
     quantities["contact_jdotv"] = jdotv(out["contact_pos"])
     quantities["com_jac"] = jac_v(out["com"])
+    quantities["com_jdotv"] = jdotv(out["com"])
     quantities["loop_jac"] = jac_v(out["loop_residual"])
     quantities["loop_jdotv"] = jdotv(out["loop_residual"])
     pelvis_lin = jac_v(out["pelvis_pos"])

@@ -1,8 +1,8 @@
 //! Generated code is a deterministic, self-describing function of the specs, and the committed
 //! files are exactly what the committed specs generate.
 //!
-//! Temporary roots hold copies of `specs/mpc/*.toml` and `generated/src/mpc/*.rs` only, so the
-//! workspace itself is never written.
+//! Temporary roots hold copies of the specs (`specs/{mpc,robot,osc}`) and the generated modules
+//! (`generated/src/{mpc,cassie,osc}`) only, so the workspace itself is never written.
 
 use cassie_codegen::{GeneratedFile, Stale, check, generate, write_changed};
 use sha2::{Digest, Sha256};
@@ -33,7 +33,14 @@ impl TempRoot {
             N.fetch_add(1, Ordering::Relaxed)
         ));
         let _ = std::fs::remove_dir_all(&dir);
-        for (sub, ext) in [("specs/mpc", "toml"), ("generated/src/mpc", "rs")] {
+        for (sub, ext) in [
+            ("specs/mpc", "toml"),
+            ("specs/robot", "toml"),
+            ("specs/osc", "toml"),
+            ("generated/src/mpc", "rs"),
+            ("generated/src/cassie", "rs"),
+            ("generated/src/osc", "rs"),
+        ] {
             std::fs::create_dir_all(dir.join(sub)).unwrap();
             for e in std::fs::read_dir(root().join(sub)).unwrap() {
                 let p = e.unwrap().path();
@@ -75,6 +82,15 @@ const SOLVER_OUT: [&str; 2] = [
     "generated/src/mpc/step_solver.rs",
 ];
 
+/// The robot model (specs/robot/cassie.toml) and the OSC (specs/osc/osc.toml).
+const MODEL_OUT: [&str; 5] = [
+    "generated/src/cassie/mod.rs",
+    "generated/src/cassie/tick.rs",
+    "generated/src/osc/fill.rs",
+    "generated/src/osc/mod.rs",
+    "generated/src/osc/solver.rs",
+];
+
 #[test]
 fn generating_twice_gives_identical_bytes() {
     let a = generate(&root()).expect("generate");
@@ -85,7 +101,12 @@ fn generating_twice_gives_identical_bytes() {
         .map(|f| f.rel_path.to_string_lossy().into_owned())
         .collect();
     paths.sort();
-    let mut expected: Vec<&str> = OUT.iter().chain(&SOLVER_OUT).copied().collect();
+    let mut expected: Vec<&str> = OUT
+        .iter()
+        .chain(&SOLVER_OUT)
+        .chain(&MODEL_OUT)
+        .copied()
+        .collect();
     expected.sort();
     assert_eq!(paths, expected, "the generated file set");
 }
@@ -135,6 +156,10 @@ fn headers_name_spec_hash_and_command_and_no_absolute_paths() {
                 "generated/src/mpc/step.rs" | "generated/src/mpc/step_solver.rs" => {
                     vec!["specs/mpc/step.toml"]
                 }
+                r if r.starts_with("generated/src/cassie/") => vec!["specs/robot/cassie.toml"],
+                r if r.starts_with("generated/src/osc/") => {
+                    vec!["specs/osc/osc.toml", "specs/robot/cassie.toml"]
+                }
                 _ => vec!["specs/mpc/stand.toml", "specs/mpc/step.toml"],
             };
             assert_eq!(
@@ -165,8 +190,9 @@ fn headers_name_spec_hash_and_command_and_no_absolute_paths() {
                     "{rel}: hash is not sha256 of its spec"
                 );
             } else {
-                // mod.rs comes from both specs: its hash covers both (checked to change with
-                // either in `editing_a_weight_...`), and is neither one alone.
+                // mpc/mod.rs comes from both MPC specs, osc/* from the OSC and robot specs: the
+                // hash covers both (checked to change with either in `editing_a_weight_...` for
+                // the MPC), and is neither one alone.
                 assert!(!spec_hashes.iter().any(|h| h == hash), "{rel}");
             }
             assert!(

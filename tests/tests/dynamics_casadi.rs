@@ -102,7 +102,7 @@ fn jacobians_jdotv_mass_matrix_and_gravity_match_casadi() {
         let mut s = serde_json::json!({
             "q": q.to_vec(), "v": v.to_vec(),
             "contact_jac": tick.contact_jac.to_vec(), "contact_jdotv": tick.contact_jdotv.to_vec(),
-            "com_jac": tick.com_jac.to_vec(), "pelvis_jac": tick.pelvis_jac.to_vec(),
+            "com_jac": tick.com_jac.to_vec(), "com_jdotv": tick.com_jdotv.to_vec(), "pelvis_jac": tick.pelvis_jac.to_vec(),
             "loop_jac": tick.loop_jac.to_vec(), "loop_jdotv": tick.loop_jdotv.to_vec(),
             "mass_matrix": tick.mass_matrix.to_vec(),
         });
@@ -164,6 +164,7 @@ fn jacobians_jdotv_mass_matrix_and_gravity_match_casadi() {
     // to O(30) entries, so anything above 1e-9 is a modelling or derivative error.
     let expected = [
         "com_jac",
+        "com_jdotv",
         "contact_jac",
         "contact_jdotv",
         "gravity",

@@ -36,6 +36,7 @@ pub struct Dynamics {
     pub bias: Vec<ExprId>,
     pub com: Vec<ExprId>,
     pub com_jac: Vec<ExprId>,
+    pub com_jdotv: Vec<ExprId>,
     pub pelvis_pos: Vec<ExprId>,
     pub pelvis_rot: Vec<ExprId>,
     pub pelvis_jac: Vec<ExprId>,
@@ -547,6 +548,9 @@ pub fn build(g: &mut Graph, spec: &RobotSpec) -> Dynamics {
         }
     }
 
+    let com_vel = times_v(g, &com_jac, 3);
+    let com_jdotv = forward(g, &com_vel, &tangents);
+
     // Pelvis (root) pose and Jacobian: linear rows, then angular rows (world).
     let mut pelvis_jac = point_jac(g, 0, p0);
     pelvis_jac.resize(6 * nv, zero);
@@ -627,6 +631,7 @@ pub fn build(g: &mut Graph, spec: &RobotSpec) -> Dynamics {
         bias,
         com: com.to_vec(),
         com_jac,
+        com_jdotv,
         pelvis_pos: p_root.to_vec(),
         pelvis_rot: r0.iter().flatten().copied().collect(),
         pelvis_jac,

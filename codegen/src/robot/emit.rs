@@ -24,6 +24,7 @@ pub fn outputs(d: &Dynamics) -> Vec<(&'static str, &'static str, &[crate::symbol
         ),
         ("com", "Whole-body centre of mass, world.", &d.com),
         ("com_jac", "CoM Jacobian, row-major 3 x NV.", &d.com_jac),
+        ("com_jdotv", "CoM J-dot-v.", &d.com_jdotv),
         ("pelvis_pos", "Root (pelvis) origin, world.", &d.pelvis_pos),
         (
             "pelvis_rot",
@@ -152,6 +153,22 @@ pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
         );
         quote!(DistanceLoop { name: #name, body_a: #ba, pos_a: #pa, body_b: #bb, pos_b: #pb, length: #len })
     });
+    let na = Literal::usize_unsuffixed(spec.actuator.len());
+    let mut actuators = Vec::new();
+    for a in &spec.actuator {
+        let dof = spec
+            .dof_of_joint(&a.joint)
+            .ok_or_else(|| format!("actuator `{}`: no hinge `{}`", a.name, a.joint))?;
+        let (name, joint, dof, gear) = (
+            &a.name,
+            &a.joint,
+            Literal::usize_unsuffixed(dof),
+            Literal::f64_unsuffixed(a.gear),
+        );
+        let (lo, hi) = (a.gear * a.ctrl_range[0], a.gear * a.ctrl_range[1]);
+        let lim = f64s(&[lo.min(hi), lo.max(hi)]);
+        actuators.push(quote!(ActuatorDef { name: #name, joint: #joint, dof: #dof, gear: #gear, torque_range: #lim }));
+    }
     let gravity = f64s(&spec.gravity);
     let total_mass = Literal::f64_unsuffixed(spec.body.iter().map(|b| b.mass).sum());
 
@@ -177,7 +194,7 @@ pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
         #![allow(clippy::unreadable_literal, clippy::excessive_precision, clippy::approx_constant)]
         mod tick;
 
-        pub use cassie_support::robot::{BodyInertial, DistanceLoop, JointDef, PointDef};
+        pub use cassie_support::robot::{ActuatorDef, BodyInertial, DistanceLoop, JointDef, PointDef};
 
         /// Configuration size: root position (3), root quaternion (w, x, y, z), one angle per hinge.
         pub const NQ: usize = #nql;
@@ -197,6 +214,8 @@ pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
         pub const CONTACT_POINTS: [PointDef; #np] = [#(#points),*];
         /// Loop closures.
         pub const LOOPS: [DistanceLoop; #nl] = [#(#loops),*];
+        /// Motors, in the model's actuator order, with output-side torque ranges.
+        pub const ACTUATORS: [ActuatorDef; #na] = [#(#actuators),*];
 
         /// Everything one control tick needs, evaluated by [`Tick::evaluate`].
         #[derive(Debug, Clone, PartialEq)]

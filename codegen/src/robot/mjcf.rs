@@ -133,6 +133,7 @@ struct Connect {
 struct MjModel {
     bodies: Vec<MjBody>,
     connects: Vec<Connect>,
+    motors: Vec<super::spec::Actuator>,
     keyframes: HashMap<String, Vec<f64>>,
     nq: usize,
     gravity: Vector3<f64>,
@@ -482,6 +483,32 @@ fn parse_mjcf(path: &str, text: &str) -> Result<MjModel, ImportError> {
         }
     }
 
+    let mut motors = Vec::new();
+    for act in root.children().filter(|n| n.has_tag_name("actuator")) {
+        for m in act.children().filter(|n| n.is_element()) {
+            if !m.has_tag_name("motor") {
+                return Err(parser.err(
+                    m,
+                    format!("actuator <{}> is not supported", m.tag_name().name()),
+                ));
+            }
+            let get = |a: &str| {
+                m.attribute(a)
+                    .map(str::to_string)
+                    .ok_or_else(|| parser.err(m, format!("motor needs `{a}`")))
+            };
+            let gear = parser.fixed::<1>(m, "gear")?.map_or(1.0, |[g]| g);
+            motors.push(super::spec::Actuator {
+                name: get("name")?,
+                joint: get("joint")?,
+                gear,
+                ctrl_range: parser
+                    .fixed::<2>(m, "ctrlrange")?
+                    .ok_or_else(|| parser.err(m, "motor needs `ctrlrange` (torque limits)"))?,
+            });
+        }
+    }
+
     let mut keyframes = HashMap::new();
     for kf in root.children().filter(|n| n.has_tag_name("keyframe")) {
         for key in kf.children().filter(|n| n.has_tag_name("key")) {
@@ -502,6 +529,7 @@ fn parse_mjcf(path: &str, text: &str) -> Result<MjModel, ImportError> {
     Ok(MjModel {
         bodies,
         connects,
+        motors,
         keyframes,
         nq,
         gravity,
@@ -1005,6 +1033,7 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
         body: spec_bodies,
         point: recipe.point.clone(),
         distance,
+        actuator: model.motors.clone(),
     })
 }
 

@@ -26,6 +26,19 @@ pub struct RobotSpec {
     pub point: Vec<Point>,
     #[serde(default)]
     pub distance: Vec<DistanceLoop>,
+    /// Motors, in the model's actuator order.
+    #[serde(default)]
+    pub actuator: Vec<Actuator>,
+}
+
+/// A motor driving a kept hinge: output torque = gear * ctrl, ctrl within `ctrl_range`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Actuator {
+    pub name: String,
+    pub joint: String,
+    pub gear: f64,
+    pub ctrl_range: [f64; 2],
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -200,6 +213,25 @@ impl RobotSpec {
                 return Err(format!("distance `{}`: length must be positive", d.name));
             }
         }
+        for a in &self.actuator {
+            if !self
+                .body
+                .iter()
+                .any(|b| b.joint.as_ref().is_some_and(|j| j.name == a.joint))
+            {
+                return Err(format!("actuator `{}`: no hinge `{}`", a.name, a.joint));
+            }
+            if !(a.gear.is_finite() && a.gear != 0.0)
+                || a.ctrl_range[0]
+                    .partial_cmp(&a.ctrl_range[1])
+                    .is_none_or(|o| o.is_gt())
+            {
+                return Err(format!(
+                    "actuator `{}`: needs a finite nonzero gear and lo <= hi",
+                    a.name
+                ));
+            }
+        }
         if self.gravity.iter().any(|g| !g.is_finite()) {
             return Err("gravity must be finite".into());
         }
@@ -214,6 +246,15 @@ impl RobotSpec {
     /// Number of configuration coordinates (7 for the free root + one per hinge).
     pub fn nq(&self) -> usize {
         7 + self.body.len() - 1
+    }
+
+    /// Velocity index of the hinge called `joint`.
+    pub fn dof_of_joint(&self, joint: &str) -> Option<usize> {
+        self.body
+            .iter()
+            .skip(1)
+            .position(|b| b.joint.as_ref().is_some_and(|j| j.name == joint))
+            .map(|k| 6 + k)
     }
 
     /// Number of velocity coordinates (6 + one per hinge).

@@ -43,3 +43,14 @@ pub struct JointDef {
     pub stiffness: f64,
     pub springref: f64,
 }
+
+/// A motor: output torque `gear * ctrl` on velocity coordinate `dof`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ActuatorDef {
+    pub name: &'static str,
+    pub joint: &'static str,
+    pub dof: usize,
+    pub gear: f64,
+    /// Output-side torque range, N m (ctrl range times gear).
+    pub torque_range: [f64; 2],
+}
