@@ -10,6 +10,7 @@
 //! QP (Clarabel's form, `A x + s = b`, zero cone first):
 //! - dynamics `M vdot - B tau - Jc' f - Jl' lambda = -h` (NV rows);
 //! - loop closure `Jl vdot = -Jl_dot v`;
+//! - spring joints held rigid, `vdot_j = 0` (their torque is a constraint force);
 //! - per contact point: friction pyramid `+-fx - mu fz <= 0`, `+-fy - mu fz <= 0`, `-fz <= 0`,
 //!   `fz <= fz_max` (the runtime ramps fz_max; a swing point gets ~0);
 //! - torque limits from the robot's actuators.
@@ -32,6 +33,11 @@ use serde::Deserialize;
 pub struct OscSpec {
     pub name: String,
     pub robot: String,
+    /// Passive spring joints held rigid in the QP (`vdot = 0`, the spring torque becomes a
+    /// constraint force): a spring at its rest angle transmits no torque, so an OSC that let it
+    /// move would fold the leg instead of carrying load through it.
+    #[serde(default)]
+    pub rigid_joints: Vec<String>,
     pub contact: ContactSpec,
     pub tasks: Tasks,
     pub regularization: Regularization,
@@ -41,6 +47,9 @@ pub struct OscSpec {
 #[serde(deny_unknown_fields)]
 pub struct ContactSpec {
     pub friction: f64,
+    /// Per stance contact point: keeps toe and heel loaded, so the foot cannot tip about one
+    /// of them (Cassie's foot is a line contact; an unloaded end lifts).
+    pub min_normal_force: f64,
     pub max_normal_force: f64,
     pub ramp_s: f64,
 }
@@ -49,6 +58,7 @@ pub struct ContactSpec {
 #[serde(deny_unknown_fields)]
 pub struct Tasks {
     pub com: Task3,
+    pub pelvis_height: Task1,
     pub pelvis_orientation: Task3,
     pub contact: ContactTask,
     pub posture: PostureTask,
@@ -60,6 +70,14 @@ pub struct Task3 {
     pub weight: [f64; 3],
     pub kp: [f64; 3],
     pub kd: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Task1 {
+    pub weight: f64,
+    pub kp: f64,
+    pub kd: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -100,6 +118,12 @@ impl OscSpec {
         };
         nonneg("contact.friction", s.contact.friction)?;
         nonneg("contact.max_normal_force", s.contact.max_normal_force)?;
+        nonneg("contact.min_normal_force", s.contact.min_normal_force)?;
+        if s.contact.min_normal_force >= s.contact.max_normal_force {
+            return Err(format!(
+                "{file}: contact.min_normal_force must be below max_normal_force"
+            ));
+        }
         nonneg("contact.ramp_s", s.contact.ramp_s)?;
         for (n, t) in [
             ("com", &s.tasks.com),
@@ -111,6 +135,9 @@ impl OscSpec {
                 nonneg(&format!("tasks.{n}.kd"), t.kd[k])?;
             }
         }
+        nonneg("tasks.pelvis_height.weight", s.tasks.pelvis_height.weight)?;
+        nonneg("tasks.pelvis_height.kp", s.tasks.pelvis_height.kp)?;
+        nonneg("tasks.pelvis_height.kd", s.tasks.pelvis_height.kd)?;
         nonneg("tasks.contact.weight", s.tasks.contact.weight)?;
         nonneg("tasks.posture.weight", s.tasks.posture.weight)?;
         nonneg("tasks.posture.kp", s.tasks.posture.kp)?;
@@ -135,6 +162,8 @@ impl OscSpec {
 /// Layout of the runtime command vector the fill kernel reads (`OscCommand::as_array`).
 struct Cmd {
     com_acc: usize,
+    height_acc: usize,
+    w_height: usize,
     ori_acc: usize,
     posture_acc: usize,
     w_com: usize,
@@ -142,6 +171,7 @@ struct Cmd {
     w_contact: usize,
     w_posture: usize,
     fz_max: usize,
+    fz_min: usize,
     len: usize,
 }
 
@@ -155,6 +185,8 @@ impl Cmd {
         };
         let c = Cmd {
             com_acc: take(3),
+            height_acc: take(1),
+            w_height: take(1),
             ori_acc: take(3),
             posture_acc: take(nj),
             w_com: take(3),
@@ -162,6 +194,7 @@ impl Cmd {
             w_contact: take(np),
             w_posture: take(1),
             fz_max: take(np),
+            fz_min: take(np),
             len: 0,
         };
         Cmd { len: at, ..c }
@@ -175,8 +208,19 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     let np = robot.point.len();
     let nl = robot.distance.len();
     let nu = robot.actuator.len();
-    let n = nv + nu + 3 * np + nl;
+    let rigid: Vec<usize> = osc
+        .rigid_joints
+        .iter()
+        .map(|j| {
+            robot
+                .dof_of_joint(j)
+                .ok_or_else(|| format!("rigid_joints: robot `{}` has no hinge `{j}`", robot.name))
+        })
+        .collect::<Result<_, _>>()?;
+    let nr = rigid.len();
+    let n = nv + nu + 3 * np + nl + nr;
     let (ix_tau, ix_f, ix_l) = (nv, nv + nu, nv + nu + 3 * np);
+    let ix_r = ix_l + nl;
 
     // Structural zeros of the robot's quantities: which entries can ever be nonzero.
     let mut rg = Graph::new();
@@ -248,6 +292,19 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
             dm,
         );
     }
+    {
+        // Pelvis height: the root's linear rows have zero J-dot-v (v holds the world velocity of
+        // the root origin itself).
+        let dm = g.neg(c(cmd.height_acc));
+        add_row(
+            &mut g,
+            &mut p,
+            &mut q,
+            c(cmd.w_height),
+            &jp[2 * nv..3 * nv],
+            dm,
+        );
+    }
     for r in 0..3 {
         // Pelvis angular acceleration: J-dot-v of the world angular velocity is zero (the
         // root's body-frame rate rotated by R: d/dt (R w) = R wdot since Rdot w = R [w]x w = 0).
@@ -289,6 +346,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         } else if i < ix_l {
             reg.contact_force
         } else {
+            // Loop and rigid-joint forces.
             reg.loop_force
         };
         let r = g.constant(2.0 * w);
@@ -321,6 +379,11 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         for l in 0..nl {
             row[ix_l + l] = g.neg(jl[l * nv + i]);
         }
+        for (k, &d) in rigid.iter().enumerate() {
+            if d == i {
+                row[ix_r + k] = g.constant(-1.0);
+            }
+        }
         a_rows.push(row);
         b_rows.push(g.neg(h[i]));
         names.push(format!("dynamics[{i}]"));
@@ -335,6 +398,15 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         names.push(format!("loop.{}", lp.name));
     }
     block(&mut blocks, "loop_closure", start, a_rows.len());
+    let start = a_rows.len();
+    for (k, &d) in rigid.iter().enumerate() {
+        let mut row = vec![zero; n];
+        row[d] = g.one();
+        a_rows.push(row);
+        b_rows.push(zero);
+        names.push(format!("rigid.{}", osc.rigid_joints[k]));
+    }
+    block(&mut blocks, "rigid_joints", start, a_rows.len());
     let n_eq = a_rows.len();
     let mu = g.constant(osc.contact.friction);
     let neg_mu = g.neg(mu);
@@ -361,7 +433,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         let mut row = vec![zero; n];
         row[ix_f + 3 * k + 2] = g.constant(-1.0);
         a_rows.push(row);
-        b_rows.push(zero);
+        b_rows.push(g.neg(c(cmd.fz_min + k)));
         names.push(format!("normal_force.{}.min", pt.name));
         let mut row = vec![zero; n];
         row[ix_f + 3 * k + 2] = g.one();
@@ -466,6 +538,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         }
     }
     var_names.extend(robot.distance.iter().map(|l| format!("lambda.{}", l.name)));
+    var_names.extend(osc.rigid_joints.iter().map(|j| format!("lambda_rigid.{j}")));
 
     let sym = KktSymbolic::analyse(&QpPattern {
         n,
@@ -500,6 +573,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         let l = v.iter().map(|&x| lit(x));
         quote!([#(#l),*])
     };
+    let nr_ = lit(nr);
     let (nl_, np_, nu_, nj_, n_, m_, neq_) = (
         lit(nl),
         lit(np),
@@ -532,12 +606,18 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         arr3(t.pelvis_orientation.kp),
         arr3(t.pelvis_orientation.kd),
     );
+    let (wh, kph, kdh) = (
+        f(t.pelvis_height.weight),
+        f(t.pelvis_height.kp),
+        f(t.pelvis_height.kd),
+    );
     let (wct, wp, kpp, kdp) = (
         f(t.contact.weight),
         f(t.posture.weight),
         f(t.posture.kp),
         f(t.posture.kd),
     );
+    let fmin = f(osc.contact.min_normal_force);
     let (mu_l, fmax, ramp) = (
         f(osc.contact.friction),
         f(osc.contact.max_normal_force),
@@ -555,6 +635,8 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     ]
     .map(lit);
     let [o_ca, o_oa, o_pa, o_wc, o_wo, o_wct, o_wp, o_fz] = offs;
+    let (o_ha, o_wh) = (lit(cmd.height_acc), lit(cmd.w_height));
+    let (o_fmin, e_fmin) = (lit(cmd.fz_min), lit(cmd.fz_min + np));
     let ends = [
         cmd.com_acc + 3,
         cmd.ori_acc + 3,
@@ -590,7 +672,9 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         pub const NL: usize = #nl_;
         /// Hinges (posture task rows).
         pub const NJ: usize = #nj_;
-        /// Decision variables: `[vdot (NV), tau (NU), f (3 NP), lambda (NL)]`.
+        /// Joints held rigid in the QP (spring joints), one constraint force each.
+        pub const NR: usize = #nr_;
+        /// Decision variables: `[vdot (NV), tau (NU), f (3 NP), lambda (NL), lambda_rigid (NR)]`.
         pub const N: usize = #n_;
         /// Constraint rows (the first `N_EQ` are equalities).
         pub const M: usize = #m_;
@@ -601,15 +685,20 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         pub const IX_TAU: usize = NV;
         pub const IX_F: usize = NV + NU;
         pub const IX_LAMBDA: usize = NV + NU + 3 * NP;
+        pub const IX_RIGID: usize = NV + NU + 3 * NP + NL;
         const NCMD: usize = #ncmd;
 
         /// Spec defaults.
         pub const FRICTION: f64 = #mu_l;
         pub const MAX_NORMAL_FORCE: f64 = #fmax;
+        pub const MIN_NORMAL_FORCE: f64 = #fmin;
         pub const FORCE_RAMP_S: f64 = #ramp;
         pub const COM_WEIGHT: [f64; 3] = #wc;
         pub const COM_KP: [f64; 3] = #kpc;
         pub const COM_KD: [f64; 3] = #kdc;
+        pub const HEIGHT_WEIGHT: f64 = #wh;
+        pub const HEIGHT_KP: f64 = #kph;
+        pub const HEIGHT_KD: f64 = #kdh;
         pub const ORIENTATION_WEIGHT: [f64; 3] = #wo;
         pub const ORIENTATION_KP: [f64; 3] = #kpo;
         pub const ORIENTATION_KD: [f64; 3] = #kdo;
@@ -647,6 +736,9 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         pub struct OscCommand {
             /// Desired CoM acceleration, world.
             pub com_acc: [f64; 3],
+            /// Desired pelvis height acceleration (world z of the root origin).
+            pub height_acc: f64,
+            pub height_weight: f64,
             /// Desired pelvis angular acceleration, world.
             pub orientation_acc: [f64; 3],
             /// Desired hinge accelerations (posture task).
@@ -658,6 +750,8 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
             pub posture_weight: f64,
             /// Per contact point: normal-force upper limit (ramped at touchdown, ~0 in swing).
             pub max_normal_force: [f64; NP],
+            /// Per contact point: normal-force lower limit (0 in swing and while ramping).
+            pub min_normal_force: [f64; NP],
         }
 
         impl OscCommand {
@@ -665,6 +759,8 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
             pub fn defaults() -> Self {
                 OscCommand {
                     com_acc: [0.0; 3],
+                    height_acc: 0.0,
+                    height_weight: HEIGHT_WEIGHT,
                     orientation_acc: [0.0; 3],
                     posture_acc: [0.0; NJ],
                     com_weight: COM_WEIGHT,
@@ -672,6 +768,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                     contact_weight: [CONTACT_WEIGHT; NP],
                     posture_weight: POSTURE_WEIGHT,
                     max_normal_force: [MAX_NORMAL_FORCE; NP],
+                    min_normal_force: [MIN_NORMAL_FORCE; NP],
                 }
             }
 
@@ -684,7 +781,10 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                 c[#o_wo..#e_wo].copy_from_slice(&self.orientation_weight);
                 c[#o_wct..#e_wct].copy_from_slice(&self.contact_weight);
                 c[#o_wp] = self.posture_weight;
+                c[#o_ha] = self.height_acc;
+                c[#o_wh] = self.height_weight;
                 c[#o_fz..#e_fz].copy_from_slice(&self.max_normal_force);
+                c[#o_fmin..#e_fmin].copy_from_slice(&self.min_normal_force);
                 c
             }
         }

@@ -1,13 +1,17 @@
 //! Cassie avoidance runtime: planner (stand/step MPCs with automatic switching), backends,
 //! per-tick logs, summaries and plots. The CLI `cassie-avoid` is a thin layer over [`run`].
 
+pub mod estimator;
 pub mod lipm;
 pub mod log;
+pub mod mujoco_sim;
 pub mod obstacles;
+pub mod osc;
 pub mod planner;
 pub mod report;
 pub mod scenario;
 pub mod summary;
+pub mod whole_body;
 
 use scenario::{Backend, Scenario};
 use std::path::{Path, PathBuf};
@@ -21,8 +25,8 @@ pub enum RunError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Planner(#[from] planner::PlannerError),
-    #[error("{file}: backend `mujoco` is not available yet; use backend = \"lipm\"")]
-    BackendUnavailable { file: String },
+    #[error(transparent)]
+    WholeBody(#[from] whole_body::WholeBodyError),
     #[error(transparent)]
     Report(#[from] report::ReportError),
     #[error("{path}: {source}")]
@@ -39,11 +43,7 @@ pub fn simulate(
 ) -> Result<(RunResult, Summary), RunError> {
     let result = match sc.backend {
         Backend::Lipm => lipm::run(sc, progress)?,
-        Backend::Mujoco => {
-            return Err(RunError::BackendUnavailable {
-                file: sc.file.clone(),
-            });
-        }
+        Backend::Mujoco => whole_body::run(sc, progress)?,
     };
     let per_tick = report::solve_time_stats(&result.log);
     let summary = summary::summarize(&result, sc.duration_s, !sc.obstacles.is_empty(), per_tick);

@@ -156,6 +156,7 @@ pub fn run_with(sc: &Scenario, planner: &mut Planner, mut progress: impl FnMut(f
                 .collect(),
             clearance_m: obstacles::clearance(&sc.obstacles, t_s, com),
             solve_time_us,
+            whole_body: None,
         });
         if fell {
             break;

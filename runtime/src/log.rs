@@ -68,6 +68,61 @@ pub struct TickRecord {
     pub clearance_m: f64,
     /// Set on ticks where an MPC was solved: wall time of the solve(s) this tick, microseconds.
     pub solve_time_us: Option<f64>,
+    /// Whole-body quantities (MuJoCo backend); `None` for the reduced-model backend.
+    pub whole_body: Option<WholeBodyRecord>,
+}
+
+/// Outcome of the whole-body OSC QP on one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OscStatus {
+    /// Solved to tolerance.
+    Solved,
+    /// Stopped early (iteration limit, reduced accuracy); the solution was used.
+    Inaccurate,
+    /// No usable solution; the controller fell back (e.g. previous torques or zero).
+    Failed,
+    /// Not solved this tick (e.g. before the first solve, or the run ended).
+    Skipped,
+}
+
+impl OscStatus {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            OscStatus::Solved => "solved",
+            OscStatus::Inaccurate => "inaccurate",
+            OscStatus::Failed => "failed",
+            OscStatus::Skipped => "skipped",
+        }
+    }
+}
+
+/// Per-tick whole-body record (MuJoCo backend). World frame, SI units; angles in radians.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct WholeBodyRecord {
+    /// Motor torques applied this tick (output side, N m), motor order: left hip-roll, hip-yaw,
+    /// hip-pitch, knee, foot, then right.
+    pub torques: [f64; 10],
+    /// Measured ground reaction force on each foot (left, right), N.
+    pub contact_forces: [[f64; 3]; 2],
+    /// Contact forces commanded by the OSC, 3 per contact point (left toe, left heel, right
+    /// toe, right heel), N.
+    pub osc_contact_forces: [f64; 12],
+    /// True pelvis pose `[x, y, z, roll, pitch, yaw]` (ZYX Euler angles).
+    pub pelvis_true: [f64; 6],
+    /// Estimated pelvis pose, same layout.
+    pub pelvis_est: [f64; 6],
+    /// True / estimated pelvis linear velocity, m/s.
+    pub pelvis_vel_true: [f64; 3],
+    pub pelvis_vel_est: [f64; 3],
+    /// Pelvis position reference given to the OSC.
+    pub pelvis_ref: [f64; 3],
+    /// True whole-body centre of mass and its reference.
+    pub com_true: [f64; 3],
+    pub com_ref: [f64; 3],
+    /// Wall time of the OSC QP solve this tick, microseconds.
+    pub osc_solve_us: f64,
+    pub osc_status: OscStatus,
 }
 
 /// A foot touchdown (or the initial foot placement at t = 0).

@@ -54,11 +54,14 @@ impl MpcSolver {
                     qp: mpc.structure.name,
                     reason: "no generated solver tables for this instance".into(),
                 })?;
-                Box::new(IpmSolver::with_limits(
-                    &mpc.structure,
-                    tables,
-                    Limits::default(),
-                )?)
+                let mut ipm = IpmSolver::with_limits(&mpc.structure, tables, Limits::default())?;
+                // Consecutive 200 Hz solves of one instance differ a little: start from the
+                // previous solution (3-6 iterations instead of 13-14; a failed warm solve is
+                // retried cold inside the solver, so this changes cost, never the outcome).
+                let mut settings = *ipm.settings();
+                settings.warm_start = true;
+                ipm.set_settings(settings);
+                Box::new(ipm)
             }
         };
         Ok(Self {
@@ -132,6 +135,7 @@ pub struct Planner {
     theta_ub: f64,
     theta_lb: f64,
     switch_hold: usize,
+    allow_stepping: bool,
     return_hold: usize,
     /// Position to hold (start CoM, for `Command::Hold`).
     hold_point: [f64; 2],
@@ -224,6 +228,7 @@ impl Planner {
             theta_ub: sc.theta_ub,
             theta_lb: sc.theta_lb,
             switch_hold: sc.switch_hold_solves,
+            allow_stepping: sc.allow_stepping,
             return_hold: sc.return_hold_solves,
             hold_point: com0,
             mode,
@@ -461,7 +466,7 @@ impl Planner {
                 } else {
                     self.above_count = 0;
                 }
-                if self.above_count >= self.switch_hold {
+                if self.allow_stepping && self.above_count >= self.switch_hold {
                     // Start stepping on the side whose stepping plan is cheaper.
                     let best = [Side::Left, Side::Right]
                         .into_iter()

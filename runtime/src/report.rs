@@ -60,6 +60,11 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
 /// `mode` is `stand`/`step`, `stance` is `double`/`left`/`right`, `solve_time_us` is empty on
 /// ticks without a solve. Floats use Rust's shortest round-trip formatting, so NaN (absent
 /// obstacle) is `NaN` and infinite clearance is `inf`.
+///
+/// When any record carries [`WholeBodyRecord`] data (MuJoCo backend), the whole-body columns
+/// follow (see `whole_body_header`: torques, measured and commanded contact forces, true and
+/// estimated pelvis pose and velocity, references, OSC solve time and status); rows without
+/// whole-body data leave them empty.
 pub fn write_csv(log: &RunLog, path: &Path) -> Result<(), ReportError> {
     let file = File::create(path).map_err(io_err(path))?;
     let mut w = BufWriter::new(file);
@@ -76,6 +81,10 @@ fn write_csv_to(log: &RunLog, w: &mut impl Write) -> std::io::Result<()> {
     )?;
     for i in 0..n_obs {
         write!(w, ",obs{i}_x,obs{i}_y")?;
+    }
+    let whole_body = has_whole_body(log);
+    if whole_body {
+        write!(w, ",{}", whole_body_header())?;
     }
     writeln!(w)?;
     for r in &log.records {
@@ -113,9 +122,90 @@ fn write_csv_to(log: &RunLog, w: &mut impl Write) -> std::io::Result<()> {
                 .unwrap_or([f64::NAN; 2]);
             write!(w, ",{x},{y}")?;
         }
+        if whole_body {
+            write_whole_body_cells(w, r.whole_body.as_ref())?;
+        }
         writeln!(w)?;
     }
     Ok(())
+}
+
+/// Whether any record carries whole-body data (MuJoCo backend).
+fn has_whole_body(log: &RunLog) -> bool {
+    log.records.iter().any(|r| r.whole_body.is_some())
+}
+
+/// Motor names for column labels, motor order.
+const MOTOR_LABELS: [&str; 10] = [
+    "left_hip_roll",
+    "left_hip_yaw",
+    "left_hip_pitch",
+    "left_knee",
+    "left_foot",
+    "right_hip_roll",
+    "right_hip_yaw",
+    "right_hip_pitch",
+    "right_knee",
+    "right_foot",
+];
+const CONTACT_POINT_LABELS: [&str; 4] = ["left_toe", "left_heel", "right_toe", "right_heel"];
+const POSE_LABELS: [&str; 6] = ["x", "y", "z", "roll", "pitch", "yaw"];
+const XYZ: [&str; 3] = ["x", "y", "z"];
+
+/// Header of the whole-body columns (without a leading comma): `tau_<motor>` (10),
+/// `grf_<left|right>_<x|y|z>` (measured), `osc_f_<point>_<x|y|z>` (commanded, 12),
+/// `pelvis_<x..yaw>`, `pelvis_est_<x..yaw>`, `pelvis_v<x|y|z>`, `pelvis_est_v<x|y|z>`,
+/// `pelvis_ref_<x|y|z>`, `com_true_<x|y|z>`, `com_ref_<x|y|z>`, `osc_solve_us`, `osc_status`.
+fn whole_body_header() -> String {
+    let mut cols: Vec<String> = Vec::new();
+    cols.extend(MOTOR_LABELS.iter().map(|m| format!("tau_{m}")));
+    for side in ["left", "right"] {
+        cols.extend(XYZ.iter().map(|a| format!("grf_{side}_{a}")));
+    }
+    for p in CONTACT_POINT_LABELS {
+        cols.extend(XYZ.iter().map(|a| format!("osc_f_{p}_{a}")));
+    }
+    cols.extend(POSE_LABELS.iter().map(|a| format!("pelvis_{a}")));
+    cols.extend(POSE_LABELS.iter().map(|a| format!("pelvis_est_{a}")));
+    cols.extend(XYZ.iter().map(|a| format!("pelvis_v{a}")));
+    cols.extend(XYZ.iter().map(|a| format!("pelvis_est_v{a}")));
+    cols.extend(XYZ.iter().map(|a| format!("pelvis_ref_{a}")));
+    cols.extend(XYZ.iter().map(|a| format!("com_true_{a}")));
+    cols.extend(XYZ.iter().map(|a| format!("com_ref_{a}")));
+    cols.push("osc_solve_us".into());
+    cols.push("osc_status".into());
+    cols.join(",")
+}
+
+/// Number of whole-body columns.
+const WHOLE_BODY_COLUMNS: usize = 10 + 6 + 12 + 6 + 6 + 3 + 3 + 3 + 3 + 3 + 2;
+
+/// The whole-body cells of one row, each preceded by a comma; empty cells without a record.
+fn write_whole_body_cells(w: &mut impl Write, wb: Option<&WholeBodyRecord>) -> std::io::Result<()> {
+    let Some(wb) = wb else {
+        for _ in 0..WHOLE_BODY_COLUMNS {
+            write!(w, ",")?;
+        }
+        return Ok(());
+    };
+    let forces = wb.contact_forces.iter().flatten();
+    let values = wb
+        .torques
+        .iter()
+        .chain(forces)
+        .chain(&wb.osc_contact_forces)
+        .chain(&wb.pelvis_true)
+        .chain(&wb.pelvis_est)
+        .chain(&wb.pelvis_vel_true)
+        .chain(&wb.pelvis_vel_est)
+        .chain(&wb.pelvis_ref)
+        .chain(&wb.com_true)
+        .chain(&wb.com_ref)
+        .chain([&wb.osc_solve_us]);
+    for v in values {
+        write!(w, ",{v}")?;
+    }
+    write!(w, ",{}", wb.osc_status.as_str())
 }
 
 /// Number of obstacle columns / paths: the widest of the static list and any record.
@@ -251,15 +341,27 @@ type Chart<'a, 'b> =
     ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
 
 /// Writes `top_down.png`, `rho_input.png` and `velocity.png` into `dir` (created if missing) and
-/// returns their paths in that order. Works for any log, including an empty one.
+/// returns their paths in that order; when records carry whole-body data (MuJoCo backend) also
+/// `torques.png`, `contact_forces.png`, `pelvis_estimate_position.png`,
+/// `pelvis_estimate_velocity.png` and `com_tracking.png`, in that order. Works for any log,
+/// including an empty one.
 pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     ensure_font()?;
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let plots: [(&str, PlotFn); 3] = [
+    let mut plots: Vec<(&str, PlotFn)> = vec![
         ("top_down.png", plot_top_down),
         ("rho_input.png", plot_rho_input),
         ("velocity.png", plot_velocity),
     ];
+    if has_whole_body(log) {
+        plots.extend([
+            ("torques.png", plot_torques as PlotFn),
+            ("contact_forces.png", plot_contact_forces),
+            ("pelvis_estimate_position.png", plot_pelvis_position),
+            ("pelvis_estimate_velocity.png", plot_pelvis_velocity),
+            ("com_tracking.png", plot_com_tracking),
+        ]);
+    }
     let mut written = Vec::with_capacity(plots.len());
     for (name, plot) in plots {
         let path = dir.join(name);
@@ -282,7 +384,16 @@ fn title_of(log: &RunLog, what: &str) -> String {
 
 /// A blank white canvas with `title` on top; returns the area below the title.
 fn titled_canvas<'a>(path: &'a Path, title: &str) -> Result<Area<'a>, Box<dyn std::error::Error>> {
-    let root = BitMapBackend::new(path, (WIDTH, HEIGHT)).into_drawing_area();
+    titled_canvas_sized(path, title, HEIGHT)
+}
+
+/// [`titled_canvas`] with a given height in pixels.
+fn titled_canvas_sized<'a>(
+    path: &'a Path,
+    title: &str,
+    height: u32,
+) -> Result<Area<'a>, Box<dyn std::error::Error>> {
+    let root = BitMapBackend::new(path, (WIDTH, height)).into_drawing_area();
     root.fill(&WHITE)?;
     Ok(root.margin(10, 0, 0, 0).titled(title, (FONT, TITLE_PX))?)
 }
@@ -1061,6 +1172,260 @@ fn plot_velocity(log: &RunLog, path: &Path) -> PlotResult {
     Ok(())
 }
 
+// ------------------------------------------------------------------------------------------------
+// Whole-body plots (MuJoCo backend)
+// ------------------------------------------------------------------------------------------------
+
+const SERIES_COLORS: [RGBColor; 5] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+];
+const TRUE_COLOR: RGBColor = RGBColor(20, 20, 20);
+const EST_COLOR: RGBColor = RGBColor(31, 119, 180);
+const REF_COLOR: RGBColor = RGBColor(214, 39, 40);
+
+/// One line of a time-series panel.
+struct Series {
+    label: String,
+    color: RGBColor,
+    dashed: bool,
+    /// `(t, value)`; non-finite samples split the line.
+    points: Vec<(f64, f64)>,
+}
+
+/// One panel: its y-axis description and lines.
+struct Panel {
+    y_desc: String,
+    series: Vec<Series>,
+}
+
+/// `(t, f(whole_body))` for every record, NaN where a record has no whole-body data.
+fn wb_series(log: &RunLog, f: impl Fn(&WholeBodyRecord) -> f64) -> Vec<(f64, f64)> {
+    log.records
+        .iter()
+        .map(|r| (r.t_s, r.whole_body.as_ref().map_or(f64::NAN, &f)))
+        .collect()
+}
+
+fn series(
+    label: impl Into<String>,
+    color: RGBColor,
+    dashed: bool,
+    points: Vec<(f64, f64)>,
+) -> Series {
+    Series {
+        label: label.into(),
+        color,
+        dashed,
+        points,
+    }
+}
+
+/// Panels stacked vertically over a shared time axis, each with its own legend.
+fn plot_time_panels(log: &RunLog, path: &Path, title: &str, panels: Vec<Panel>) -> PlotResult {
+    // Panels with many lines get more height, so their legend fits above the data.
+    let most = panels.iter().map(|p| p.series.len()).max().unwrap_or(0);
+    let per_panel: u32 = if most >= 4 { 500 } else { 375 };
+    let height = HEIGHT.max(per_panel * panels.len() as u32);
+    let area = titled_canvas_sized(path, &title_of(log, title), height)?;
+    let areas = area.split_evenly((panels.len().max(1), 1));
+    let t = time_range(log);
+    let last = panels.len().saturating_sub(1);
+    for (i, (panel, sub)) in panels.iter().zip(&areas).enumerate() {
+        let plot_px = plot_area_px(sub);
+        let segs: Vec<Vec<Vec<(f64, f64)>>> = panel
+            .series
+            .iter()
+            .map(|s| finite_segments(s.points.iter().copied()))
+            .collect();
+        let labels: Vec<String> = panel
+            .series
+            .iter()
+            .zip(&segs)
+            .filter(|(_, sg)| !sg.is_empty())
+            .map(|(s, _)| s.label.clone())
+            .collect();
+        let ink: Vec<(f64, f64)> = segs.iter().flatten().flatten().copied().collect();
+        let y = padded_range(ink.iter().map(|p| p.1), 0.1);
+        let (y, position) = legend_headroom(&labels, &ink, t, y, plot_px)?;
+        let x_desc = (i == last).then_some("time [s]");
+        let mut chart = build_chart(
+            sub,
+            Axis::new(t, 12),
+            Axis::new(y, 5),
+            x_desc,
+            &panel.y_desc,
+        )?;
+        let mut legend = Legend::default();
+        for (s, sg) in panel.series.iter().zip(segs) {
+            let style = s.color.stroke_width(2);
+            for (k, seg) in sg.into_iter().enumerate() {
+                let anno = if s.dashed {
+                    chart.draw_series(DashedLineSeries::new(seg, 10, 6, style))?
+                } else {
+                    chart.draw_series(LineSeries::new(seg, style))?
+                };
+                if k == 0 {
+                    anno.label(legend.add(s.label.clone()))
+                        .legend(legend_line(style));
+                }
+            }
+        }
+        legend.draw_at(&mut chart, position)?;
+    }
+    area.present()?;
+    Ok(())
+}
+
+/// Motor torques, one panel per leg.
+fn plot_torques(log: &RunLog, path: &Path) -> PlotResult {
+    let joints = ["hip roll", "hip yaw", "hip pitch", "knee", "foot"];
+    let panels = ["left", "right"]
+        .iter()
+        .enumerate()
+        .map(|(leg, side)| Panel {
+            y_desc: format!("{side} leg torque [N m]"),
+            series: joints
+                .iter()
+                .enumerate()
+                .map(|(j, name)| {
+                    let m = 5 * leg + j;
+                    series(
+                        *name,
+                        SERIES_COLORS[j],
+                        false,
+                        wb_series(log, |w| w.torques[m]),
+                    )
+                })
+                .collect(),
+        })
+        .collect();
+    plot_time_panels(log, path, "Motor torques", panels)
+}
+
+/// Vertical ground reaction force per foot: measured (MuJoCo) and commanded by the OSC (toe +
+/// heel point).
+fn plot_contact_forces(log: &RunLog, path: &Path) -> PlotResult {
+    let panels = ["left", "right"]
+        .iter()
+        .enumerate()
+        .map(|(foot, side)| Panel {
+            y_desc: format!("{side} foot f_z [N]"),
+            series: vec![
+                series(
+                    "measured",
+                    TRUE_COLOR,
+                    false,
+                    wb_series(log, |w| w.contact_forces[foot][2]),
+                ),
+                series(
+                    "OSC command (toe + heel)",
+                    REF_COLOR,
+                    true,
+                    wb_series(log, |w| {
+                        w.osc_contact_forces[6 * foot + 2] + w.osc_contact_forces[6 * foot + 5]
+                    }),
+                ),
+            ],
+        })
+        .collect();
+    plot_time_panels(log, path, "Ground reaction forces", panels)
+}
+
+/// Estimated against true pelvis position, one panel per axis.
+fn plot_pelvis_position(log: &RunLog, path: &Path) -> PlotResult {
+    let panels = XYZ
+        .iter()
+        .enumerate()
+        .map(|(k, a)| Panel {
+            y_desc: format!("pelvis {a} [m]"),
+            series: vec![
+                series(
+                    "true",
+                    TRUE_COLOR,
+                    false,
+                    wb_series(log, |w| w.pelvis_true[k]),
+                ),
+                series(
+                    "estimated",
+                    EST_COLOR,
+                    true,
+                    wb_series(log, |w| w.pelvis_est[k]),
+                ),
+            ],
+        })
+        .collect();
+    plot_time_panels(log, path, "Pelvis position: estimate vs truth", panels)
+}
+
+/// Estimated against true pelvis linear velocity, one panel per axis.
+fn plot_pelvis_velocity(log: &RunLog, path: &Path) -> PlotResult {
+    let panels = XYZ
+        .iter()
+        .enumerate()
+        .map(|(k, a)| Panel {
+            y_desc: format!("pelvis v_{a} [m/s]"),
+            series: vec![
+                series(
+                    "true",
+                    TRUE_COLOR,
+                    false,
+                    wb_series(log, |w| w.pelvis_vel_true[k]),
+                ),
+                series(
+                    "estimated",
+                    EST_COLOR,
+                    true,
+                    wb_series(log, |w| w.pelvis_vel_est[k]),
+                ),
+            ],
+        })
+        .collect();
+    plot_time_panels(log, path, "Pelvis velocity: estimate vs truth", panels)
+}
+
+/// Whole-body CoM against its reference per axis; the z panel also shows the pelvis height and
+/// its reference.
+fn plot_com_tracking(log: &RunLog, path: &Path) -> PlotResult {
+    let panels = XYZ
+        .iter()
+        .enumerate()
+        .map(|(k, a)| {
+            let mut s = vec![
+                series("CoM", TRUE_COLOR, false, wb_series(log, |w| w.com_true[k])),
+                series(
+                    "CoM reference",
+                    REF_COLOR,
+                    true,
+                    wb_series(log, |w| w.com_ref[k]),
+                ),
+            ];
+            if k == 2 {
+                s.push(series(
+                    "pelvis z",
+                    SERIES_COLORS[0],
+                    false,
+                    wb_series(log, |w| w.pelvis_true[2]),
+                ));
+                s.push(series(
+                    "pelvis z reference",
+                    SERIES_COLORS[1],
+                    true,
+                    wb_series(log, |w| w.pelvis_ref[2]),
+                ));
+            }
+            Panel {
+                y_desc: format!("{a} [m]"),
+                series: s,
+            }
+        })
+        .collect();
+    plot_time_panels(log, path, "CoM tracking", panels)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1122,6 +1487,7 @@ mod tests {
                     obstacles_in_world: vec![obs],
                     clearance_m: clearance,
                     solve_time_us: (k % 5 == 0).then_some(20.0 + (k % 17) as f64),
+                    whole_body: None,
                 }
             })
             .collect::<Vec<_>>();
@@ -1295,6 +1661,125 @@ mod tests {
             },
         ];
         log
+    }
+
+    /// The synthetic log with whole-body data on every tick but the first (a standing sway).
+    fn whole_body_log() -> RunLog {
+        let mut log = synthetic_log();
+        log.scenario = "whole_body_sway".into();
+        log.records.truncate(3000);
+        for (k, r) in log.records.iter_mut().enumerate().skip(1) {
+            let t = r.t_s;
+            let sway = 0.05 * (std::f64::consts::TAU * 0.5 * t).sin();
+            let fz = [163.0 + 800.0 * sway, 163.0 - 800.0 * sway];
+            let mut osc = [0.0; 12];
+            for foot in 0..2 {
+                osc[6 * foot + 2] = 0.5 * fz[foot] + 3.0;
+                osc[6 * foot + 5] = 0.5 * fz[foot] - 3.0;
+            }
+            r.whole_body = Some(WholeBodyRecord {
+                torques: std::array::from_fn(|m| 20.0 * (m as f64 + 1.0) * (t + m as f64).sin()),
+                contact_forces: [[1.0, sway * 10.0, fz[0]], [-1.0, sway * 10.0, fz[1]]],
+                osc_contact_forces: osc,
+                pelvis_true: [0.0, sway, 0.9, 0.01 * sway, 0.0, 0.0],
+                pelvis_est: [0.001, sway + 0.002, 0.899, 0.01 * sway, 0.0, 0.0],
+                pelvis_vel_true: [
+                    0.0,
+                    0.05 * std::f64::consts::PI * (std::f64::consts::PI * t).cos(),
+                    0.0,
+                ],
+                pelvis_vel_est: [
+                    0.01,
+                    0.05 * std::f64::consts::PI * (std::f64::consts::PI * t).cos() + 0.01,
+                    0.0,
+                ],
+                pelvis_ref: [0.0, sway, 0.9],
+                com_true: [0.02, sway * 0.98, 0.85],
+                com_ref: [0.02, sway, 0.85],
+                osc_solve_us: 15.0 + (k % 7) as f64,
+                osc_status: if k % 1000 == 999 {
+                    OscStatus::Inaccurate
+                } else {
+                    OscStatus::Solved
+                },
+            });
+        }
+        log
+    }
+
+    #[test]
+    fn csv_with_whole_body_has_extra_columns() {
+        let log = whole_body_log();
+        let path = test_dir("csv-wb").join("run.csv");
+        write_csv(&log, &path).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        let header: Vec<&str> = lines[0].split(',').collect();
+        assert_eq!(header.len(), 20 + WHOLE_BODY_COLUMNS);
+        assert_eq!(header[20], "tau_left_hip_roll");
+        assert_eq!(*header.last().unwrap(), "osc_status");
+        assert!(lines.iter().all(|l| l.split(',').count() == header.len()));
+        // First record has no whole-body data: empty cells.
+        assert!(lines[1].ends_with(&",".repeat(WHOLE_BODY_COLUMNS)));
+        let row: Vec<&str> = lines[2].split(',').collect();
+        assert_eq!(*row.last().unwrap(), "solved");
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        let wb = log.records[1].whole_body.unwrap();
+        assert_eq!(
+            row[col("grf_right_z")].parse::<f64>().unwrap(),
+            wb.contact_forces[1][2]
+        );
+        assert_eq!(
+            row[col("pelvis_est_y")].parse::<f64>().unwrap(),
+            wb.pelvis_est[1]
+        );
+        assert_eq!(
+            row[col("osc_f_right_heel_z")].parse::<f64>().unwrap(),
+            wb.osc_contact_forces[11]
+        );
+        assert_eq!(row[col("com_ref_y")].parse::<f64>().unwrap(), wb.com_ref[1]);
+        // The existing columns are unchanged.
+        assert_eq!(
+            &header[..18],
+            &lines[0].split(',').take(18).collect::<Vec<_>>()[..]
+        );
+    }
+
+    #[test]
+    fn whole_body_plots_are_written_and_deterministic() {
+        let log = whole_body_log();
+        let dir = test_dir("plots-wb");
+        let paths = write_plots(&log, &dir).unwrap();
+        let names: Vec<_> = paths
+            .iter()
+            .map(|p| p.file_name().unwrap().to_str().unwrap().to_string())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "top_down.png",
+                "rho_input.png",
+                "velocity.png",
+                "torques.png",
+                "contact_forces.png",
+                "pelvis_estimate_position.png",
+                "pelvis_estimate_velocity.png",
+                "com_tracking.png"
+            ]
+        );
+        for p in &paths {
+            assert_png(p);
+        }
+        let again = test_dir("plots-wb-again");
+        for (a, b) in paths.iter().zip(write_plots(&log, &again).unwrap()) {
+            assert_eq!(
+                std::fs::read(a).unwrap(),
+                std::fs::read(&b).unwrap(),
+                "{}",
+                b.display()
+            );
+        }
+        eprintln!("plots written to {}", dir.display());
     }
 
     #[test]

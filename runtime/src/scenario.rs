@@ -26,6 +26,35 @@ struct RawScenario {
     overrides: BTreeMap<String, Spanned<toml::Value>>,
     #[serde(default)]
     planner: Option<Spanned<RawPlanner>>,
+    #[serde(default)]
+    mujoco: Option<Spanned<RawMujoco>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMujoco {
+    model: Option<Spanned<String>>,
+    state: Option<Spanned<String>>,
+    pelvis_height_m: Option<Spanned<f64>>,
+    #[serde(default)]
+    push: Vec<Spanned<RawPush>>,
+    sway: Option<Spanned<RawSway>>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPush {
+    t_s: Spanned<f64>,
+    duration_s: Spanned<f64>,
+    force_n: Spanned<[f64; 3]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSway {
+    amplitude_m: Spanned<f64>,
+    frequency_hz: Spanned<f64>,
+    axis: Spanned<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -64,6 +93,7 @@ struct RawPlanner {
     solver: Option<Spanned<String>>,
     switch_hold_solves: Option<Spanned<i64>>,
     return_hold_solves: Option<Spanned<i64>>,
+    stepping: Option<Spanned<bool>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -148,6 +178,59 @@ pub enum SolverChoice {
     Clarabel,
 }
 
+/// Which state the whole-body controller uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateSource {
+    /// The contact-aided estimator fed with the robot's sensors (default).
+    Estimated,
+    /// The simulator's true state (for comparison; the estimate is still computed and logged).
+    GroundTruth,
+}
+
+/// An external force on the pelvis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Push {
+    pub t_s: f64,
+    pub duration_s: f64,
+    pub force_n: [f64; 3],
+}
+
+/// A sinusoidal CoM reference replacing the MPC's: `amplitude sin(2 pi f t)` along one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sway {
+    pub amplitude_m: f64,
+    pub frequency_hz: f64,
+    /// 0 = x, 1 = y.
+    pub axis: usize,
+}
+
+/// Options of the MuJoCo backend (`[mujoco]`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MujocoOptions {
+    /// Scene file; `None`: `../shared/models/agility_cassie/scene.xml` from the workspace root.
+    pub model: Option<String>,
+    pub state: StateSource,
+    /// Commanded pelvis height while standing.
+    pub pelvis_height_m: f64,
+    pub pushes: Vec<Push>,
+    pub sway: Option<Sway>,
+}
+
+/// FACTS: pelvis height 0.9 m standing.
+pub const DEFAULT_PELVIS_HEIGHT_M: f64 = 0.9;
+
+impl Default for MujocoOptions {
+    fn default() -> Self {
+        MujocoOptions {
+            model: None,
+            state: StateSource::Estimated,
+            pelvis_height_m: DEFAULT_PELVIS_HEIGHT_M,
+            pushes: Vec::new(),
+            sway: None,
+        }
+    }
+}
+
 /// Which MPC an override applies to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Target {
@@ -185,6 +268,11 @@ pub struct Scenario {
     pub switch_hold_solves: usize,
     /// Consecutive monitor solves below theta_lb before standing resumes (at a step boundary).
     pub return_hold_solves: usize,
+    /// `[planner] stepping = false`: stance only (the monitor still reports rho_input, but the
+    /// planner never switches to stepping), as in the paper's stance-avoidance hardware runs.
+    pub allow_stepping: bool,
+    /// `[mujoco]` options (defaults when absent; only used by backend `mujoco`).
+    pub mujoco: MujocoOptions,
     /// Kept to locate errors found after parsing.
     pub source: SourceFile,
 }
@@ -488,8 +576,12 @@ impl V<'_> {
         let mut solver = SolverChoice::Generated;
         let mut switch_hold_solves = 1;
         let mut return_hold_solves = 1;
+        let mut allow_stepping = true;
         if let Some(p) = &raw.planner {
             let p = p.get_ref();
+            if let Some(st) = &p.stepping {
+                allow_stepping = *st.get_ref();
+            }
             if let Some(l) = &p.linearization {
                 linearization = match l.get_ref().as_str() {
                     "previous_plan" => Linearization::PreviousPlan,
@@ -545,6 +637,11 @@ impl V<'_> {
             }
         }
 
+        let mujoco = match &raw.mujoco {
+            None => MujocoOptions::default(),
+            Some(m) => self.mujoco(m.get_ref()),
+        };
+
         Scenario {
             file: self.src.name.clone(),
             name,
@@ -560,8 +657,71 @@ impl V<'_> {
             solver,
             switch_hold_solves,
             return_hold_solves,
+            allow_stepping,
+            mujoco,
             source: self.src.clone(),
         }
+    }
+
+    fn mujoco(&mut self, m: &RawMujoco) -> MujocoOptions {
+        let mut o = MujocoOptions {
+            model: m.model.as_ref().map(|s| s.get_ref().clone()),
+            ..MujocoOptions::default()
+        };
+        if let Some(st) = &m.state {
+            o.state = match st.get_ref().as_str() {
+                "estimated" => StateSource::Estimated,
+                "ground_truth" => StateSource::GroundTruth,
+                other => {
+                    self.err(
+                        st.span(),
+                        format!("unknown mujoco.state `{other}`"),
+                        "\"estimated\" or \"ground_truth\"",
+                    );
+                    StateSource::Estimated
+                }
+            };
+        }
+        if let Some(h) = &m.pelvis_height_m {
+            o.pelvis_height_m = self.num("mujoco.pelvis_height_m", h, 0.6, 1.05);
+        }
+        for p in &m.push {
+            let p = p.get_ref();
+            let f = *p.force_n.get_ref();
+            if f.iter().any(|x| !x.is_finite() || x.abs() > 2000.0) {
+                self.err(
+                    p.force_n.span(),
+                    "mujoco.push.force_n is out of range",
+                    "three finite numbers [fx, fy, fz] in N with |value| <= 2000",
+                );
+            }
+            o.pushes.push(Push {
+                t_s: self.num("mujoco.push.t_s", &p.t_s, 0.0, 3600.0),
+                duration_s: self.num("mujoco.push.duration_s", &p.duration_s, 0.001, 60.0),
+                force_n: f,
+            });
+        }
+        if let Some(sw) = &m.sway {
+            let sw = sw.get_ref();
+            let axis = match sw.axis.get_ref().as_str() {
+                "x" => 0,
+                "y" => 1,
+                other => {
+                    self.err(
+                        sw.axis.span(),
+                        format!("unknown mujoco.sway.axis `{other}`"),
+                        "\"x\" or \"y\"",
+                    );
+                    1
+                }
+            };
+            o.sway = Some(Sway {
+                amplitude_m: self.num("mujoco.sway.amplitude_m", &sw.amplitude_m, 0.0, 0.1),
+                frequency_hz: self.num("mujoco.sway.frequency_hz", &sw.frequency_hz, 0.0, 3.0),
+                axis,
+            });
+        }
+        o
     }
 
     fn mpc_override(

@@ -11,9 +11,18 @@ use serde::Serialize;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum EventKind {
-    Collision { obstacle: usize },
-    SupportLeft { cop: [f64; 2], centre: [f64; 2] },
+    Collision {
+        obstacle: usize,
+    },
+    SupportLeft {
+        cop: [f64; 2],
+        centre: [f64; 2],
+    },
     NonFinite,
+    /// Whole-body backend: the robot fell (pelvis too low, or a non-foot body hit the floor).
+    Fall {
+        what: &'static str,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -109,6 +118,102 @@ pub struct Summary {
     pub velocity_tracking: VelocityTracking,
     pub final_com_m: [f64; 2],
     pub solve: SolveSummary,
+    /// Backend `mujoco` only: whole-body tracking, estimation and OSC timing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub whole_body: Option<WholeBodySummary>,
+}
+
+/// Whole-body run statistics, over the records after `settle_s` (the start transient: the
+/// pelvis height ramp and the first second of balance) unless stated.
+#[derive(Debug, Clone, Serialize)]
+pub struct WholeBodySummary {
+    pub settle_s: f64,
+    /// Max and RMS of |pelvis z - reference|, metres.
+    pub pelvis_height_max_error_m: f64,
+    pub pelvis_height_rms_error_m: f64,
+    /// RMS of CoM - reference per axis (x, y), metres.
+    pub com_rms_error_m: [f64; 2],
+    pub com_max_error_m: [f64; 2],
+    /// Estimated minus true pelvis position (x, y, z): RMS and max over the whole run, metres.
+    pub estimator_pos_rms_error_m: [f64; 3],
+    pub estimator_pos_max_error_m: [f64; 3],
+    /// Same for the pelvis linear velocity, m/s.
+    pub estimator_vel_rms_error_mps: [f64; 3],
+    /// OSC QP solve wall time per tick, microseconds, and ticks whose solve failed.
+    pub osc_solve_median_us: f64,
+    pub osc_solve_p95_us: f64,
+    pub osc_solve_max_us: f64,
+    pub osc_failures: usize,
+    /// Why the run ended early, if it did (fall detector).
+    pub fall: Option<String>,
+}
+
+/// Start transient excluded from the whole-body tracking statistics.
+pub const WHOLE_BODY_SETTLE_S: f64 = 2.0;
+
+fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
+    let all: Vec<(f64, &crate::log::WholeBodyRecord)> = r
+        .log
+        .records
+        .iter()
+        .filter_map(|x| x.whole_body.as_ref().map(|w| (x.t_s, w)))
+        .collect();
+    if all.is_empty() {
+        return None;
+    }
+    let late: Vec<_> = all
+        .iter()
+        .filter(|(t, _)| *t >= WHOLE_BODY_SETTLE_S)
+        .map(|(_, w)| *w)
+        .collect();
+    let rms = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+        }
+    };
+    let maxabs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let hz: Vec<f64> = late
+        .iter()
+        .map(|w| w.pelvis_true[2] - w.pelvis_ref[2])
+        .collect();
+    let com =
+        |a: usize| -> Vec<f64> { late.iter().map(|w| w.com_true[a] - w.com_ref[a]).collect() };
+    let est = |a: usize| -> Vec<f64> {
+        all.iter()
+            .map(|(_, w)| w.pelvis_est[a] - w.pelvis_true[a])
+            .collect()
+    };
+    let estv = |a: usize| -> Vec<f64> {
+        all.iter()
+            .map(|(_, w)| w.pelvis_vel_est[a] - w.pelvis_vel_true[a])
+            .collect()
+    };
+    let mut times: Vec<f64> = all.iter().map(|(_, w)| w.osc_solve_us).collect();
+    times.sort_by(f64::total_cmp);
+    let fall = r.events.iter().find_map(|e| match e.kind {
+        EventKind::Fall { what } => Some(format!("{what} at t = {:.3} s", e.t_s)),
+        _ => None,
+    });
+    Some(WholeBodySummary {
+        settle_s: WHOLE_BODY_SETTLE_S,
+        pelvis_height_max_error_m: maxabs(&hz),
+        pelvis_height_rms_error_m: rms(&hz),
+        com_rms_error_m: [rms(&com(0)), rms(&com(1))],
+        com_max_error_m: [maxabs(&com(0)), maxabs(&com(1))],
+        estimator_pos_rms_error_m: [rms(&est(0)), rms(&est(1)), rms(&est(2))],
+        estimator_pos_max_error_m: [maxabs(&est(0)), maxabs(&est(1)), maxabs(&est(2))],
+        estimator_vel_rms_error_mps: [rms(&estv(0)), rms(&estv(1)), rms(&estv(2))],
+        osc_solve_median_us: percentile_nearest_rank(&times, 50.0),
+        osc_solve_p95_us: percentile_nearest_rank(&times, 95.0),
+        osc_solve_max_us: times.last().copied().unwrap_or(0.0),
+        osc_failures: all
+            .iter()
+            .filter(|(_, w)| w.osc_status == crate::log::OscStatus::Failed)
+            .count(),
+        fall,
+    })
 }
 
 pub fn classify(r: &RunResult, has_obstacles: bool) -> Outcome {
@@ -214,6 +319,7 @@ pub fn summarize(
             rms_error_mps: [rms(0), rms(1)],
         },
         final_com_m: recs.last().map_or([0.0; 2], |x| x.com_in_world),
+        whole_body: whole_body_summary(r),
         solve: SolveSummary {
             count: r.solves.len(),
             failures: r.solves.iter().filter(|s| !s.ok).count(),

@@ -268,14 +268,17 @@ fn missing_scenario_file_names_the_path() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `backend = "mujoco"` parses but is not wired to the CLI yet: a clear error, not a panic.
+/// `backend = "mujoco"` with a model file that does not exist: a clear error naming the path,
+/// not a panic, and no outputs.
 #[test]
-fn mujoco_backend_is_a_clear_error() {
-    let dir = temp_dir("mujoco");
+fn mujoco_backend_with_a_missing_model_names_the_path() {
+    let dir = temp_dir("mujoco_missing");
     let scenario = dir.join("mujoco.toml");
+    let missing = dir.join("no_such_scene.xml");
     std::fs::write(
         &scenario,
-        QUIET_SCENARIO.replace("backend = \"lipm\"", "backend = \"mujoco\""),
+        QUIET_SCENARIO.replace("backend = \"lipm\"", "backend = \"mujoco\"")
+            + &format!("\n[mujoco]\nmodel = {:?}\n", missing.display().to_string()),
     )
     .unwrap();
     let out = run(&[
@@ -293,10 +296,54 @@ fn mujoco_backend_is_a_clear_error() {
     );
     let stderr = text(&out.stderr);
     assert!(
-        stderr.contains("mujoco") && stderr.contains(&scenario.display().to_string()),
-        "the message must name the backend and the file:\n{stderr}"
+        stderr.contains(&missing.display().to_string()),
+        "the message must name the model path:\n{stderr}"
     );
     assert!(!dir.join("out").join("log.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A short MuJoCo run through the CLI writes the whole-body plots and summary section.
+#[test]
+fn mujoco_run_writes_whole_body_outputs() {
+    let dir = temp_dir("mujoco_run");
+    let scenario = dir.join("mujoco.toml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO
+            .replace("backend = \"lipm\"", "backend = \"mujoco\"")
+            .replace("duration_s = 2.0", "duration_s = 0.3"),
+    )
+    .unwrap();
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert!(out.status.success(), "{}", describe(&out));
+    for f in [
+        "log.csv",
+        "summary.json",
+        "torques.png",
+        "contact_forces.png",
+        "com_tracking.png",
+    ] {
+        assert!(
+            dir.join("out").join(f).is_file(),
+            "{f} missing: {}",
+            describe(&out)
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["whole_body"]["osc_solve_median_us"]
+            .as_f64()
+            .is_some_and(|x| x > 0.0),
+        "{summary}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -38,7 +38,7 @@ usage: cargo xtask <command>
 commands:
   setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv
   test               setup, codegen --check, cargo fmt --check, the workspace tests
-  demo               setup, run the mode-switch scenario, print the plots it wrote
+  demo               setup, run the mode-switch and MuJoCo stance-avoidance scenarios, print their plots
   codegen [--check]  regenerate the committed code under generated/ (or check it is fresh)";
 
 fn main() -> ExitCode {
@@ -667,25 +667,30 @@ fn test(root: &Path) -> Result<(), Error> {
 fn demo(root: &Path) -> Result<(), Error> {
     setup(root)?;
     let out = root.join("out/demo");
-    run_streamed(
-        "demo",
-        cargo(root)
-            .args([
-                "run",
-                "--release",
-                "-p",
-                "runtime",
-                "--bin",
-                "cassie-avoid",
-                "--",
-            ])
-            .args([
-                "run",
-                "specs/scenarios/mode_switch.toml",
-                "--out",
-                "out/demo",
-            ]),
-    )?;
+    // The reduced-model mode switch (paper Result 3), then stance avoidance on the full MuJoCo
+    // Cassie with the whole-body controller (issue 5), each into its own folder.
+    for (scenario, dir) in [
+        ("specs/scenarios/mode_switch.toml", "out/demo/mode_switch"),
+        (
+            "specs/scenarios/mujoco/stance_avoid.toml",
+            "out/demo/mujoco_stance_avoid",
+        ),
+    ] {
+        run_streamed(
+            "demo",
+            cargo(root)
+                .args([
+                    "run",
+                    "--release",
+                    "-p",
+                    "runtime",
+                    "--bin",
+                    "cassie-avoid",
+                    "--",
+                ])
+                .args(["run", scenario, "--out", dir]),
+        )?;
+    }
     let mut pngs = Vec::new();
     collect_pngs(&out, &mut pngs);
     pngs.sort();

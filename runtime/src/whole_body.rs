@@ -1,0 +1,347 @@
+//! Backend `mujoco`: the full Cassie model in MuJoCo, in lockstep. Physics at 0.5 ms, the
+//! whole-body OSC at 1 kHz, the standing MPC at 200 Hz (paper Sec. II-D).
+//!
+//! Per 1 ms tick: read the sensors, estimate the state (contact-aided filter; both feet are in
+//! contact while standing), choose the state the controller uses (estimate by default, ground
+//! truth with `[mujoco] state = "ground_truth"`), run the MPC every 5th tick, build the OSC
+//! reference, solve the OSC, apply the torques for two physics steps, check for a fall.
+//!
+//! CoM reference between MPC solves: the LIPM from the state at the last solve, under the CoP the
+//! MPC commands, `p(tau) = u + (p0 - u) cosh(w tau) + v0/w sinh(w tau)`, with the LIPM acceleration
+//! `w^2 (p - u)` as feed-forward, so the OSC realises the planned CoP. A `[mujoco.sway]`
+//! replaces the MPC with a sinusoidal CoM reference (with its exact acceleration).
+//!
+//! Stepping in MuJoCo is not implemented yet (issue 6): if the planner switches to stepping the
+//! run ends there, as a loss of balance (`F2`), with its logs.
+
+use crate::estimator::Estimator;
+use crate::log::{Foothold, Mode, ObstacleInfo, RunLog, Side, TickRecord, WholeBodyRecord};
+use crate::mujoco_sim::{CassieSim, FallKind, SimError, default_scene_path};
+use crate::obstacles;
+use crate::osc::{OscController, OscError, OscReference};
+use crate::planner::{Planner, PlannerError};
+use crate::scenario::{Scenario, StateSource};
+use crate::summary::{Event, EventKind, RunResult};
+use cassie_generated::cassie::{NQ, NV, Tick};
+use std::path::PathBuf;
+
+/// Control period (1 kHz).
+pub const CONTROL_DT_S: f64 = 0.001;
+/// MPC period in control ticks (200 Hz).
+pub const MPC_EVERY_TICKS: usize = 5;
+/// Time over which the pelvis height reference moves from the start height to the command.
+pub const HEIGHT_RAMP_S: f64 = 1.0;
+/// Time over which a sway's amplitude fades in (the reference starts at rest).
+pub const SWAY_FADE_S: f64 = 2.0;
+
+#[derive(Debug, thiserror::Error)]
+pub enum WholeBodyError {
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    #[error(transparent)]
+    Osc(#[from] OscError),
+    #[error(transparent)]
+    Planner(#[from] PlannerError),
+}
+
+/// ZYX Euler angles (roll, pitch, yaw) of a row-major rotation matrix.
+fn rpy(r: &[f64; 9]) -> [f64; 3] {
+    let pitch = (-r[6]).clamp(-1.0, 1.0).asin();
+    [r[7].atan2(r[8]), pitch, r[3].atan2(r[0])]
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// Pose `[x, y, z, roll, pitch, yaw]` and linear velocity of the pelvis from a tick.
+fn pelvis(t: &Tick, v: &[f64; NV]) -> ([f64; 6], [f64; 3]) {
+    let e = rpy(&t.pelvis_rot);
+    (
+        [
+            t.pelvis_pos[0],
+            t.pelvis_pos[1],
+            t.pelvis_pos[2],
+            e[0],
+            e[1],
+            e[2],
+        ],
+        [v[0], v[1], v[2]],
+    )
+}
+
+/// CoM position and velocity of a tick.
+fn com_state(t: &Tick, v: &[f64; NV]) -> ([f64; 3], [f64; 3]) {
+    let vel = std::array::from_fn(|a| dot(&t.com_jac[a * NV..(a + 1) * NV], v));
+    (t.com, vel)
+}
+
+/// Smooth (cosine) ramp from `a` to `b` over `duration`: value and rate at `t`.
+fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
+    if t >= duration || duration <= 0.0 {
+        return (b, 0.0);
+    }
+    let s = std::f64::consts::PI * t / duration;
+    (
+        a + (b - a) * 0.5 * (1.0 - s.cos()),
+        (b - a) * 0.5 * s.sin() * std::f64::consts::PI / duration,
+    )
+}
+
+/// Runs a scenario on the MuJoCo backend. `progress` gets the fraction done.
+pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, WholeBodyError> {
+    let path = sc
+        .mujoco
+        .model
+        .as_ref()
+        .map_or_else(default_scene_path, PathBuf::from);
+    let mut sim = CassieSim::load(&path)?;
+    sim.reset_home();
+    let (q0, v0) = sim.ground_truth();
+    let mut estimator = Estimator::new(&q0, &v0);
+    let mut osc = OscController::new(sc.solver, &q0)?;
+
+    // Where the feet and the CoM start (the planner's support and hold point).
+    let mut t_true = Tick::new();
+    t_true.evaluate(&q0, &v0);
+    let foot = |k: usize| {
+        let p = &t_true.contact_pos;
+        [
+            0.5 * (p[6 * k] + p[6 * k + 3]),
+            0.5 * (p[6 * k + 1] + p[6 * k + 4]),
+        ]
+    };
+    let feet = [foot(0), foot(1)];
+    let com0 = [t_true.com[0], t_true.com[1]];
+    let mut planner = Planner::new(sc, com0, feet)?;
+    let omega = cassie_generated::mpc::STAND.omega2.sqrt();
+    let z0 = t_true.pelvis_pos[2];
+
+    let n_ticks = (sc.duration_s / CONTROL_DT_S).round() as usize;
+    let mut records = Vec::with_capacity(n_ticks);
+    let footholds = vec![
+        Foothold {
+            t_s: 0.0,
+            side: Side::Left,
+            pos_in_world: feet[0],
+        },
+        Foothold {
+            t_s: 0.0,
+            side: Side::Right,
+            pos_in_world: feet[1],
+        },
+    ];
+    let mut events = Vec::new();
+    let mut collided = vec![false; sc.obstacles.len()];
+    let mut t_ctrl = Tick::new();
+    // LIPM reference segment: start time, start state [p, v] per axis, CoP.
+    let mut segment: Option<(f64, [[f64; 2]; 2], [f64; 2])> = None;
+    let mut mode = Mode::Stand;
+    let mut rho = 0.0;
+    let mut n_solves_seen = 0;
+
+    for tick in 0..n_ticks {
+        let t_s = tick as f64 * CONTROL_DT_S;
+        let sensors = sim.sensors();
+        let dt = if tick == 0 { 0.0 } else { CONTROL_DT_S };
+        let (qe, ve) = estimator.update(&sensors, [true, true], dt);
+        let (qt, vt) = sim.ground_truth();
+        let (q, v): (&[f64; NQ], &[f64; NV]) = match sc.mujoco.state {
+            StateSource::Estimated => (&qe, &ve),
+            StateSource::GroundTruth => (&qt, &vt),
+        };
+        t_ctrl.evaluate(q, v);
+        let (com_c, comv_c) = com_state(&t_ctrl, v);
+
+        // Reference: sway, or the standing MPC's CoP through the LIPM.
+        let mut solve_time_us = None;
+        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(sw) = sc.mujoco.sway {
+            // Amplitude faded in over SWAY_FADE_S (smooth envelope e), so the reference starts
+            // at rest; position, velocity and acceleration are exact derivatives.
+            let w = std::f64::consts::TAU * sw.frequency_hz;
+            let (e, de, dde) = if t_s < SWAY_FADE_S {
+                let k = std::f64::consts::PI / SWAY_FADE_S;
+                (
+                    0.5 * (1.0 - (k * t_s).cos()),
+                    0.5 * k * (k * t_s).sin(),
+                    0.5 * k * k * (k * t_s).cos(),
+                )
+            } else {
+                (1.0, 0.0, 0.0)
+            };
+            let (sn, cs) = ((w * t_s).sin(), (w * t_s).cos());
+            let a = sw.amplitude_m;
+            let mut p = com0;
+            let mut vel = [0.0; 2];
+            let mut acc = [0.0; 2];
+            p[sw.axis] += a * e * sn;
+            vel[sw.axis] = a * (de * sn + e * w * cs);
+            acc[sw.axis] = a * (dde * sn + 2.0 * de * w * cs - e * w * w * sn);
+            (p, vel, acc, [f64::NAN; 2])
+        } else {
+            if tick % MPC_EVERY_TICKS == 0 || segment.is_none() {
+                let o = planner.mpc_tick(t_s, [com_c[0], comv_c[0], com_c[1], comv_c[1]]);
+                let new = &planner.solves[n_solves_seen..];
+                solve_time_us = Some(new.iter().map(|s| s.time_us).sum());
+                n_solves_seen = planner.solves.len();
+                if o.mode == Mode::Step {
+                    // Standing could not keep the CoP inside the feet: with no stepping yet
+                    // (issue 6) that is a loss of balance; the run ends with its logs.
+                    events.push(Event {
+                        t_s,
+                        kind: EventKind::Fall {
+                            what: "the planner asked for a step (stepping in MuJoCo is issue 6)",
+                        },
+                    });
+                    break;
+                }
+                mode = o.mode;
+                rho = o.rho_input_m;
+                segment = Some((t_s, [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]], o.cop));
+            }
+            let (ts, x0, u) = segment.unwrap_or((t_s, [[com_c[0], 0.0], [com_c[1], 0.0]], com0));
+            let tau = t_s - ts;
+            let (ch, sh) = ((omega * tau).cosh(), (omega * tau).sinh());
+            let mut p = [0.0; 2];
+            let mut vel = [0.0; 2];
+            let mut acc = [0.0; 2];
+            for a in 0..2 {
+                let e = x0[a][0] - u[a];
+                p[a] = u[a] + e * ch + x0[a][1] / omega * sh;
+                vel[a] = e * omega * sh + x0[a][1] * ch;
+                acc[a] = omega * omega * (p[a] - u[a]);
+            }
+            (p, vel, acc, u)
+        };
+        let (h_ref, hd_ref) = ramp(z0, sc.mujoco.pelvis_height_m, t_s, HEIGHT_RAMP_S);
+        let reference = OscReference {
+            com: com_ref,
+            com_vel: com_vel_ref,
+            com_acc: com_acc_ref,
+            pelvis_height: h_ref,
+            pelvis_height_vel: hd_ref,
+            yaw: 0.0,
+            stance: [true, true],
+        };
+        let out = osc.tick(t_s, q, v, &reference);
+
+        // Disturbances, then physics for one control period.
+        let push = sc
+            .mujoco
+            .pushes
+            .iter()
+            .filter(|p| t_s >= p.t_s && t_s < p.t_s + p.duration_s)
+            .fold([0.0; 3], |acc, p| {
+                [
+                    acc[0] + p.force_n[0],
+                    acc[1] + p.force_n[1],
+                    acc[2] + p.force_n[2],
+                ]
+            });
+        sim.push(push);
+
+        // Log this tick (true state from the simulator).
+        t_true.evaluate(&qt, &vt);
+        let (com_t, comv_t) = com_state(&t_true, &vt);
+        let (pose_t, vel_t) = pelvis(&t_true, &vt);
+        let (pose_e, vel_e) = {
+            let mut te = Tick::new();
+            te.evaluate(&qe, &ve);
+            pelvis(&te, &ve)
+        };
+        let com_xy = [com_t[0], com_t[1]];
+        for (i, ob) in sc.obstacles.iter().enumerate() {
+            if ob.present_at(t_s) && !collided[i] {
+                let c = ob.centre_at(t_s);
+                if (c[0] - com_xy[0]).hypot(c[1] - com_xy[1]) < ob.radius_m {
+                    collided[i] = true;
+                    events.push(Event {
+                        t_s,
+                        kind: EventKind::Collision { obstacle: i },
+                    });
+                }
+            }
+        }
+        records.push(TickRecord {
+            t_s,
+            mode,
+            com_in_world: com_xy,
+            com_vel_in_world: [comv_t[0], comv_t[1]],
+            cop_in_world: cop,
+            cmd_vel: sc.command.velocity_at(t_s),
+            left_foot_in_world: feet[0],
+            right_foot_in_world: feet[1],
+            stance: None,
+            rho_input_m: rho,
+            obstacles_in_world: sc
+                .obstacles
+                .iter()
+                .map(|ob| {
+                    if ob.present_at(t_s) {
+                        ob.centre_at(t_s)
+                    } else {
+                        [f64::NAN; 2]
+                    }
+                })
+                .collect(),
+            clearance_m: obstacles::clearance(&sc.obstacles, t_s, com_xy),
+            solve_time_us,
+            whole_body: Some(WholeBodyRecord {
+                // Commanded; within the limits by construction (the QP bounds them).
+                torques: out.tau,
+                contact_forces: sim.contact_forces(),
+                osc_contact_forces: out.forces,
+                pelvis_true: pose_t,
+                pelvis_est: pose_e,
+                pelvis_vel_true: vel_t,
+                pelvis_vel_est: vel_e,
+                pelvis_ref: [com_ref[0], com_ref[1], h_ref],
+                com_true: com_t,
+                // The CoM height is not tracked (the pelvis height is): no z reference.
+                com_ref: [com_ref[0], com_ref[1], f64::NAN],
+                osc_solve_us: out.solve_us,
+                osc_status: out.status,
+            }),
+        });
+
+        sim.step_ms(&out.tau);
+        if let Some(fall) = sim.fall_check() {
+            let what = match fall.kind {
+                FallKind::PelvisLow { .. } => "pelvis below the fall height",
+                FallKind::NonFootContact { .. } => "a non-foot body touched the floor",
+                FallKind::Diverged => "the simulation diverged",
+            };
+            events.push(Event {
+                t_s: fall.t_s,
+                kind: EventKind::Fall { what },
+            });
+            break;
+        }
+        if tick % 500 == 0 {
+            progress(tick as f64 / n_ticks as f64);
+        }
+    }
+    progress(1.0);
+    let log = RunLog {
+        scenario: sc.name.clone(),
+        theta_ub: sc.theta_ub,
+        theta_lb: sc.theta_lb,
+        records,
+        footholds,
+        obstacles: sc
+            .obstacles
+            .iter()
+            .map(|o| ObstacleInfo {
+                radius_m: o.radius_m,
+                danger_radius_m: o.danger_radius_m,
+            })
+            .collect(),
+    };
+    Ok(RunResult {
+        log,
+        events,
+        switches: planner.switches.clone(),
+        solves: planner.solves.clone(),
+        steps_taken: 0,
+    })
+}
