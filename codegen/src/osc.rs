@@ -33,6 +33,8 @@ use serde::Deserialize;
 pub struct OscSpec {
     pub name: String,
     pub robot: String,
+    /// Swing-foot trajectory shape.
+    pub swing_trajectory: SwingTrajectory,
     /// Passive spring joints held rigid in the QP (`vdot = 0`, the spring torque becomes a
     /// constraint force): a spring at its rest angle transmits no torque, so an OSC that let it
     /// move would fold the leg instead of carrying load through it.
@@ -59,6 +61,8 @@ pub struct ContactSpec {
 pub struct Tasks {
     pub com: Task3,
     pub pelvis_height: Task1,
+    /// Swing-foot contact points: track their trajectory (weight, PD gains).
+    pub swing: Task1,
     pub pelvis_orientation: Task3,
     pub contact: ContactTask,
     pub posture: PostureTask,
@@ -70,6 +74,15 @@ pub struct Task3 {
     pub weight: [f64; 3],
     pub kp: [f64; 3],
     pub kd: [f64; 3],
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwingTrajectory {
+    /// Height of the swing foot above its lift-off height at mid-step, metres.
+    pub apex_height_m: f64,
+    /// Downward speed of the swing foot at touchdown, m/s (a small one makes contact certain).
+    pub touchdown_velocity_mps: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -139,6 +152,14 @@ impl OscSpec {
         nonneg("tasks.pelvis_height.kp", s.tasks.pelvis_height.kp)?;
         nonneg("tasks.pelvis_height.kd", s.tasks.pelvis_height.kd)?;
         nonneg("tasks.contact.weight", s.tasks.contact.weight)?;
+        nonneg("tasks.swing.weight", s.tasks.swing.weight)?;
+        nonneg("tasks.swing.kp", s.tasks.swing.kp)?;
+        nonneg("tasks.swing.kd", s.tasks.swing.kd)?;
+        nonneg("swing_trajectory.apex_height_m", s.swing_trajectory.apex_height_m)?;
+        nonneg(
+            "swing_trajectory.touchdown_velocity_mps",
+            s.swing_trajectory.touchdown_velocity_mps,
+        )?;
         nonneg("tasks.posture.weight", s.tasks.posture.weight)?;
         nonneg("tasks.posture.kp", s.tasks.posture.kp)?;
         nonneg("tasks.posture.kd", s.tasks.posture.kd)?;
@@ -172,6 +193,7 @@ struct Cmd {
     w_posture: usize,
     fz_max: usize,
     fz_min: usize,
+    contact_acc: usize,
     len: usize,
 }
 
@@ -195,6 +217,7 @@ impl Cmd {
             w_posture: take(1),
             fz_max: take(np),
             fz_min: take(np),
+            contact_acc: take(3 * np),
             len: 0,
         };
         Cmd { len: at, ..c }
@@ -320,14 +343,16 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     }
     for k in 0..np {
         for r in 0..3 {
+            // Stance points: zero acceleration; swing points: their trajectory's (PD) target.
             let row = 3 * k + r;
+            let dm = g.sub(jcd[row], c(cmd.contact_acc + row));
             add_row(
                 &mut g,
                 &mut p,
                 &mut q,
                 c(cmd.w_contact + k),
                 &jc[row * nv..(row + 1) * nv],
-                jcd[row],
+                dm,
             );
         }
     }
@@ -611,6 +636,11 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         f(t.pelvis_height.kp),
         f(t.pelvis_height.kd),
     );
+    let (wsw, kpsw, kdsw) = (f(t.swing.weight), f(t.swing.kp), f(t.swing.kd));
+    let (apex, tdv) = (
+        f(osc.swing_trajectory.apex_height_m),
+        f(osc.swing_trajectory.touchdown_velocity_mps),
+    );
     let (wct, wp, kpp, kdp) = (
         f(t.contact.weight),
         f(t.posture.weight),
@@ -637,6 +667,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     let [o_ca, o_oa, o_pa, o_wc, o_wo, o_wct, o_wp, o_fz] = offs;
     let (o_ha, o_wh) = (lit(cmd.height_acc), lit(cmd.w_height));
     let (o_fmin, e_fmin) = (lit(cmd.fz_min), lit(cmd.fz_min + np));
+    let (o_cacc, e_cacc) = (lit(cmd.contact_acc), lit(cmd.contact_acc + 3 * np));
     let ends = [
         cmd.com_acc + 3,
         cmd.ori_acc + 3,
@@ -703,6 +734,12 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         pub const ORIENTATION_KP: [f64; 3] = #kpo;
         pub const ORIENTATION_KD: [f64; 3] = #kdo;
         pub const CONTACT_WEIGHT: f64 = #wct;
+        pub const SWING_WEIGHT: f64 = #wsw;
+        pub const SWING_KP: f64 = #kpsw;
+        pub const SWING_KD: f64 = #kdsw;
+        /// Swing-foot apex above lift-off height (m) and touchdown speed (m/s).
+        pub const SWING_APEX_M: f64 = #apex;
+        pub const SWING_TOUCHDOWN_MPS: f64 = #tdv;
         pub const POSTURE_WEIGHT: f64 = #wp;
         pub const POSTURE_KP: f64 = #kpp;
         pub const POSTURE_KD: f64 = #kdp;
@@ -752,6 +789,9 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
             pub max_normal_force: [f64; NP],
             /// Per contact point: normal-force lower limit (0 in swing and while ramping).
             pub min_normal_force: [f64; NP],
+            /// Per contact point (3 each): target acceleration, world (0 in stance; the swing
+            /// trajectory's PD target in swing).
+            pub contact_acc: [f64; 3 * NP],
         }
 
         impl OscCommand {
@@ -769,6 +809,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                     posture_weight: POSTURE_WEIGHT,
                     max_normal_force: [MAX_NORMAL_FORCE; NP],
                     min_normal_force: [MIN_NORMAL_FORCE; NP],
+                    contact_acc: [0.0; 3 * NP],
                 }
             }
 
@@ -785,6 +826,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                 c[#o_wh] = self.height_weight;
                 c[#o_fz..#e_fz].copy_from_slice(&self.max_normal_force);
                 c[#o_fmin..#e_fmin].copy_from_slice(&self.min_normal_force);
+                c[#o_cacc..#e_cacc].copy_from_slice(&self.contact_acc);
                 c
             }
         }

@@ -11,6 +11,7 @@ pub mod planner;
 pub mod report;
 pub mod scenario;
 pub mod summary;
+pub mod swing;
 pub mod whole_body;
 
 use scenario::{Backend, Scenario};
@@ -41,9 +42,19 @@ pub fn simulate(
     sc: &Scenario,
     progress: impl FnMut(f64),
 ) -> Result<(RunResult, Summary), RunError> {
+    simulate_with_snapshot(sc, None, progress)
+}
+
+/// [`simulate`], and for backend `mujoco` an image of the robot at `snapshot.0` seconds into the
+/// PNG `snapshot.1` (the outcome is in `RunResult::robot_image`; no renderer is not an error).
+pub fn simulate_with_snapshot(
+    sc: &Scenario,
+    snapshot: Option<(f64, &Path)>,
+    progress: impl FnMut(f64),
+) -> Result<(RunResult, Summary), RunError> {
     let result = match sc.backend {
         Backend::Lipm => lipm::run(sc, progress)?,
-        Backend::Mujoco => whole_body::run(sc, progress)?,
+        Backend::Mujoco => whole_body::run(sc, snapshot, progress)?,
     };
     let per_tick = report::solve_time_stats(&result.log);
     let summary = summary::summarize(&result, sc.duration_s, !sc.obstacles.is_empty(), per_tick);

@@ -34,6 +34,10 @@ enum Cmd {
         /// No progress bar.
         #[arg(long, short)]
         quiet: bool,
+        /// Backend mujoco: render the robot at this time (s) into <out>/robot.png, where an
+        /// offscreen renderer (EGL) is available.
+        #[arg(long, value_name = "T_S")]
+        robot_image: Option<f64>,
     },
 }
 
@@ -47,6 +51,7 @@ fn main() -> ExitCode {
         out,
         no_plots,
         quiet,
+        robot_image,
     } = cli.command;
     let report = |e: &dyn miette::Diagnostic| {
         let mut s = String::new();
@@ -72,7 +77,17 @@ fn main() -> ExitCode {
         b.set_message(format!("{} ({:.1} s simulated)", sc.name, sc.duration_s));
         b
     });
-    let result = runtime::simulate(&sc, |f| {
+    let image_path = out.join("robot.png");
+    if robot_image.is_some()
+        && let Err(e) = std::fs::create_dir_all(&out)
+    {
+        eprintln!("cannot create {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let snapshot = robot_image
+        .filter(|t| t.is_finite() && *t >= 0.0)
+        .map(|t| (t, image_path.as_path()));
+    let result = runtime::simulate_with_snapshot(&sc, snapshot, |f| {
         if let Some(b) = &bar {
             b.set_position((f * 1000.0) as u64);
         }
@@ -109,6 +124,13 @@ fn main() -> ExitCode {
             );
             for p in [&o.log_csv, &o.summary_json].into_iter().chain(&o.plots) {
                 let _ = writeln!(stdout, "wrote {}", p.display());
+            }
+            match &result.robot_image {
+                Some(Ok(p)) => {
+                    let _ = writeln!(stdout, "wrote {}", p.display());
+                }
+                Some(Err(why)) => eprintln!("no robot image: {why}"),
+                None => {}
             }
             ExitCode::SUCCESS
         }

@@ -42,6 +42,9 @@ pub struct OscReference {
     pub yaw: f64,
     /// Which feet carry load: [left, right].
     pub stance: [bool; 2],
+    /// Target acceleration of each contact point (3 per point, world), used for points of a
+    /// foot in swing (stance points are held at zero acceleration).
+    pub contact_acc: [f64; 3 * osc::NP],
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -218,6 +221,7 @@ impl OscController {
                 for k in 0..POINTS_PER_FOOT {
                     let p = foot * POINTS_PER_FOOT + k;
                     self.cmd.contact_weight[p] = osc::CONTACT_WEIGHT;
+                    self.cmd.contact_acc[3 * p..3 * p + 3].fill(0.0);
                     self.cmd.max_normal_force[p] = SWING_FORCE_N.max(ramp * osc::MAX_NORMAL_FORCE);
                     // The floor rises with the ramp, staying below the ceiling.
                     self.cmd.min_normal_force[p] =
@@ -227,9 +231,11 @@ impl OscController {
                 self.loaded_since[foot] = None;
                 for k in 0..POINTS_PER_FOOT {
                     let p = foot * POINTS_PER_FOOT + k;
-                    self.cmd.contact_weight[p] = 0.0;
+                    self.cmd.contact_weight[p] = osc::SWING_WEIGHT;
                     self.cmd.max_normal_force[p] = SWING_FORCE_N;
                     self.cmd.min_normal_force[p] = 0.0;
+                    self.cmd.contact_acc[3 * p..3 * p + 3]
+                        .copy_from_slice(&r.contact_acc[3 * p..3 * p + 3]);
                 }
             }
         }
@@ -294,6 +300,7 @@ mod tests {
             pelvis_height_vel: 0.0,
             yaw: 0.0,
             stance: [true, true],
+            contact_acc: [0.0; 3 * osc::NP],
         }
     }
 

@@ -39,6 +39,8 @@ pub struct RunResult {
     pub switches: Vec<Switch>,
     pub solves: Vec<SolveRecord>,
     pub steps_taken: usize,
+    /// Backend `mujoco` with a snapshot requested: the image written, or why not.
+    pub robot_image: Option<Result<std::path::PathBuf, String>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

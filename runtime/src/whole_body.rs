@@ -11,17 +11,20 @@
 //! `w^2 (p - u)` as feed-forward, so the OSC realises the planned CoP. A `[mujoco.sway]`
 //! replaces the MPC with a sinusoidal CoM reference (with its exact acceleration).
 //!
-//! Stepping in MuJoCo is not implemented yet (issue 6): if the planner switches to stepping the
-//! run ends there, as a loss of balance (`F2`), with its logs.
+//! Stepping (issue 6): the contact schedule follows the planner's step clock (time-based). The
+//! swing foot's toe and heel track a [`SwingTrajectory`] to the step MPC's foothold, refit at
+//! every MPC update; at the scheduled touchdown the foot's measured position becomes the new
+//! stance foot, the OSC ramps its force limit in, and the MPC replans at once.
 
 use crate::estimator::Estimator;
 use crate::log::{Foothold, Mode, ObstacleInfo, RunLog, Side, TickRecord, WholeBodyRecord};
-use crate::mujoco_sim::{CassieSim, FallKind, SimError, default_scene_path};
+use crate::mujoco_sim::{CassieSim, FallKind, RenderView, SimError, default_scene_path};
 use crate::obstacles;
 use crate::osc::{OscController, OscError, OscReference};
 use crate::planner::{Planner, PlannerError};
 use crate::scenario::{Scenario, StateSource};
 use crate::summary::{Event, EventKind, RunResult};
+use crate::swing::SwingTrajectory;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use std::path::PathBuf;
 
@@ -76,6 +79,28 @@ fn com_state(t: &Tick, v: &[f64; NV]) -> ([f64; 3], [f64; 3]) {
     (t.com, vel)
 }
 
+fn foot_index(s: Side) -> usize {
+    match s {
+        Side::Left => 0,
+        Side::Right => 1,
+    }
+}
+
+/// Toe and heel of foot `k` (0 left, 1 right), world, from a tick (CONTACT_POINTS order).
+fn foot_points(t: &Tick, k: usize) -> [[f64; 3]; 2] {
+    let p = &t.contact_pos;
+    let o = 6 * k;
+    [[p[o], p[o + 1], p[o + 2]], [p[o + 3], p[o + 4], p[o + 5]]]
+}
+
+fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| 0.5 * (a[i] + b[i]))
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] - b[i])
+}
+
 /// Smooth (cosine) ramp from `a` to `b` over `duration`: value and rate at `t`.
 fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
     if t >= duration || duration <= 0.0 {
@@ -88,8 +113,13 @@ fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
     )
 }
 
-/// Runs a scenario on the MuJoCo backend. `progress` gets the fraction done.
-pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, WholeBodyError> {
+/// Runs a scenario on the MuJoCo backend. `progress` gets the fraction done; `snapshot` asks for
+/// an image of the robot at a time into a PNG file (offscreen rendering, where available).
+pub fn run(
+    sc: &Scenario,
+    snapshot: Option<(f64, &std::path::Path)>,
+    mut progress: impl FnMut(f64),
+) -> Result<RunResult, WholeBodyError> {
     let path = sc
         .mujoco
         .model
@@ -119,7 +149,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
 
     let n_ticks = (sc.duration_s / CONTROL_DT_S).round() as usize;
     let mut records = Vec::with_capacity(n_ticks);
-    let footholds = vec![
+    let mut footholds = vec![
         Foothold {
             t_s: 0.0,
             side: Side::Left,
@@ -139,12 +169,18 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
     let mut mode = Mode::Stand;
     let mut rho = 0.0;
     let mut n_solves_seen = 0;
+    let mut robot_image = None;
+    // Feet carrying load this tick: both while standing, the stance foot while stepping.
+    let mut stance = [true, true];
+    let mut swing: Option<(Side, SwingTrajectory, [[f64; 3]; 2])> = None;
+    let mut replan = false;
+    let mut steps_taken = 0;
 
     for tick in 0..n_ticks {
         let t_s = tick as f64 * CONTROL_DT_S;
         let sensors = sim.sensors();
         let dt = if tick == 0 { 0.0 } else { CONTROL_DT_S };
-        let (qe, ve) = estimator.update(&sensors, [true, true], dt);
+        let (qe, ve) = estimator.update(&sensors, stance, dt);
         let (qt, vt) = sim.ground_truth();
         let (q, v): (&[f64; NQ], &[f64; NV]) = match sc.mujoco.state {
             StateSource::Estimated => (&qe, &ve),
@@ -179,25 +215,45 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
             acc[sw.axis] = a * (dde * sn + 2.0 * de * w * cs - e * w * w * sn);
             (p, vel, acc, [f64::NAN; 2])
         } else {
-            if tick % MPC_EVERY_TICKS == 0 || segment.is_none() {
+            if tick % MPC_EVERY_TICKS == 0 || segment.is_none() || replan {
+                replan = false;
                 let o = planner.mpc_tick(t_s, [com_c[0], comv_c[0], com_c[1], comv_c[1]]);
                 let new = &planner.solves[n_solves_seen..];
                 solve_time_us = Some(new.iter().map(|s| s.time_us).sum());
                 n_solves_seen = planner.solves.len();
-                if o.mode == Mode::Step {
-                    // Standing could not keep the CoP inside the feet: with no stepping yet
-                    // (issue 6) that is a loss of balance; the run ends with its logs.
-                    events.push(Event {
-                        t_s,
-                        kind: EventKind::Fall {
-                            what: "the planner asked for a step (stepping in MuJoCo is issue 6)",
-                        },
-                    });
-                    break;
-                }
                 mode = o.mode;
                 rho = o.rho_input_m;
                 segment = Some((t_s, [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]], o.cop));
+                if mode == Mode::Step {
+                    let side = planner.stance.other();
+                    let target = planner.next_foothold;
+                    match &mut swing {
+                        Some((s_side, traj, _)) if *s_side == side => {
+                            if let Some(tg) = target {
+                                traj.retarget(t_s, tg);
+                            }
+                        }
+                        _ => {
+                            // Lift-off: the swing foot's centre and each point's offset from it.
+                            let k = foot_index(side);
+                            let pts = foot_points(&t_ctrl, k);
+                            let c = mid(pts[0], pts[1]);
+                            let t1 = t_s + (planner.step_period_s() - planner.t_in_step);
+                            let traj = SwingTrajectory::new(
+                                t_s,
+                                t1,
+                                c,
+                                target.unwrap_or([c[0], c[1]]),
+                                cassie_generated::osc::SWING_APEX_M,
+                                cassie_generated::osc::SWING_TOUCHDOWN_MPS,
+                            );
+                            let off = [sub(pts[0], c), sub(pts[1], c)];
+                            swing = Some((side, traj, off));
+                        }
+                    }
+                } else {
+                    swing = None;
+                }
             }
             let (ts, x0, u) = segment.unwrap_or((t_s, [[com_c[0], 0.0], [com_c[1], 0.0]], com0));
             let tau = t_s - ts;
@@ -214,6 +270,29 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
             (p, vel, acc, u)
         };
         let (h_ref, hd_ref) = ramp(z0, sc.mujoco.pelvis_height_m, t_s, HEIGHT_RAMP_S);
+        // Contact schedule (time-based, from the planner's step clock) and swing targets.
+        stance = match (mode, &swing) {
+            (Mode::Step, Some((side, _, _))) => {
+                let k = foot_index(*side);
+                [k != 0, k != 1]
+            }
+            _ => [true, true],
+        };
+        let mut contact_acc = [0.0; 12];
+        if let Some((side, traj, off)) = &swing {
+            let k = foot_index(*side);
+            let r = traj.at(t_s);
+            for (j, o) in off.iter().enumerate() {
+                let row = 3 * (2 * k + j);
+                for a in 0..3 {
+                    let p = t_ctrl.contact_pos[row + a];
+                    let vel = dot(&t_ctrl.contact_jac[(row + a) * NV..(row + a + 1) * NV], v);
+                    contact_acc[row + a] = r.a[a]
+                        + cassie_generated::osc::SWING_KP * (r.p[a] + o[a] - p)
+                        + cassie_generated::osc::SWING_KD * (r.v[a] - vel);
+                }
+            }
+        }
         let reference = OscReference {
             com: com_ref,
             com_vel: com_vel_ref,
@@ -221,7 +300,8 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
             pelvis_height: h_ref,
             pelvis_height_vel: hd_ref,
             yaw: 0.0,
-            stance: [true, true],
+            stance,
+            contact_acc,
         };
         let out = osc.tick(t_s, q, v, &reference);
 
@@ -269,9 +349,9 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
             com_vel_in_world: [comv_t[0], comv_t[1]],
             cop_in_world: cop,
             cmd_vel: sc.command.velocity_at(t_s),
-            left_foot_in_world: feet[0],
-            right_foot_in_world: feet[1],
-            stance: None,
+            left_foot_in_world: planner.feet[0],
+            right_foot_in_world: planner.feet[1],
+            stance: (mode == Mode::Step).then_some(planner.stance),
             rho_input_m: rho,
             obstacles_in_world: sc
                 .obstacles
@@ -305,6 +385,35 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
         });
 
         sim.step_ms(&out.tau);
+        if let Some((side, _planned)) = planner.advance_clock(CONTROL_DT_S) {
+            // Touchdown (time-based): the foot is where it landed, not where it was planned.
+            let (qn, vn) = match sc.mujoco.state {
+                StateSource::Estimated => estimator.state(),
+                StateSource::GroundTruth => sim.ground_truth(),
+            };
+            t_ctrl.evaluate(&qn, &vn);
+            let pts = foot_points(&t_ctrl, foot_index(side));
+            let landed = mid(pts[0], pts[1]);
+            planner.feet[foot_index(side)] = [landed[0], landed[1]];
+            footholds.push(Foothold {
+                t_s: t_s + CONTROL_DT_S,
+                side,
+                pos_in_world: [landed[0], landed[1]],
+            });
+            steps_taken += 1;
+            swing = None;
+            replan = true;
+        }
+        if let Some((at, path)) = snapshot
+            && robot_image.is_none()
+            && t_s + CONTROL_DT_S >= at.min(sc.duration_s - CONTROL_DT_S)
+        {
+            robot_image = Some(
+                sim.render_png(path, 960, 720, RenderView::default())
+                    .map(|()| path.to_path_buf())
+                    .map_err(|e| e.to_string()),
+            );
+        }
         if let Some(fall) = sim.fall_check() {
             let what = match fall.kind {
                 FallKind::PelvisLow { .. } => "pelvis below the fall height",
@@ -342,6 +451,7 @@ pub fn run(sc: &Scenario, mut progress: impl FnMut(f64)) -> Result<RunResult, Wh
         events,
         switches: planner.switches.clone(),
         solves: planner.solves.clone(),
-        steps_taken: 0,
+        steps_taken,
+        robot_image,
     })
 }

@@ -669,11 +669,16 @@ fn demo(root: &Path) -> Result<(), Error> {
     let out = root.join("out/demo");
     // The reduced-model mode switch (paper Result 3), then stance avoidance on the full MuJoCo
     // Cassie with the whole-body controller (issue 5), each into its own folder.
-    for (scenario, dir) in [
-        ("specs/scenarios/mode_switch.toml", "out/demo/mode_switch"),
+    for (scenario, dir, extra) in [
+        (
+            "specs/scenarios/mode_switch.toml",
+            "out/demo/mode_switch",
+            &[][..],
+        ),
         (
             "specs/scenarios/mujoco/stance_avoid.toml",
             "out/demo/mujoco_stance_avoid",
+            &["--robot-image", "4.0"][..],
         ),
     ] {
         run_streamed(
@@ -688,7 +693,8 @@ fn demo(root: &Path) -> Result<(), Error> {
                     "cassie-avoid",
                     "--",
                 ])
-                .args(["run", scenario, "--out", dir]),
+                .args(["run", scenario, "--out", dir])
+                .args(extra),
         )?;
     }
     let mut pngs = Vec::new();
