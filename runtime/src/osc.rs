@@ -45,6 +45,8 @@ pub struct OscReference {
     /// Target acceleration of each contact point (3 per point, world), used for points of a
     /// foot in swing (stance points are held at zero acceleration).
     pub contact_acc: [f64; 3 * osc::NP],
+    /// CoM x/y task weights (the spec's unless overridden, e.g. lowered in single support).
+    pub com_weight: [f64; 2],
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -191,6 +193,7 @@ impl OscController {
                 + osc::COM_KD[a] * (r.com_vel[a] - vel);
         }
         self.cmd.com_acc[2] = 0.0;
+        self.cmd.com_weight[..2].copy_from_slice(&r.com_weight);
         let zdot = dot(&t.pelvis_jac[2 * NV..3 * NV]);
         self.cmd.height_acc = osc::HEIGHT_KP * (r.pelvis_height - t.pelvis_pos[2])
             + osc::HEIGHT_KD * (r.pelvis_height_vel - zdot);
@@ -301,6 +304,7 @@ mod tests {
             yaw: 0.0,
             stance: [true, true],
             contact_acc: [0.0; 3 * osc::NP],
+            com_weight: [osc::COM_WEIGHT[0], osc::COM_WEIGHT[1]],
         }
     }
 

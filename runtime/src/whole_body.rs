@@ -26,6 +26,7 @@ use crate::scenario::{Scenario, StateSource};
 use crate::summary::{Event, EventKind, RunResult};
 use crate::swing::SwingTrajectory;
 use cassie_generated::cassie::{NQ, NV, Tick};
+use cassie_generated::osc::COM_WEIGHT;
 use std::path::PathBuf;
 
 /// Control period (1 kHz).
@@ -34,6 +35,8 @@ pub const CONTROL_DT_S: f64 = 0.001;
 pub const MPC_EVERY_TICKS: usize = 5;
 /// Time over which the pelvis height reference moves from the start height to the command.
 pub const HEIGHT_RAMP_S: f64 = 1.0;
+/// CoM x/y task weight in single support (see the reference construction).
+pub const SINGLE_SUPPORT_COM_WEIGHT: f64 = 0.0;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 
@@ -302,6 +305,15 @@ pub fn run(
             yaw: 0.0,
             stance,
             contact_acc,
+            // In single support the CoM is an inverted pendulum over a line-contact foot: its
+            // horizontal motion is governed by where the MPC puts the next foot, not by
+            // tracking (which would fight the stance foot); only the double-support phases
+            // track the planned CoM.
+            com_weight: if stance == [true, true] {
+                [COM_WEIGHT[0], COM_WEIGHT[1]]
+            } else {
+                [SINGLE_SUPPORT_COM_WEIGHT; 2]
+            },
         };
         let out = osc.tick(t_s, q, v, &reference);
 
