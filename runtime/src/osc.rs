@@ -49,6 +49,29 @@ pub struct OscReference {
     pub com_weight: [f64; 2],
 }
 
+impl OscReference {
+    /// Both feet in stance (contacts at zero acceleration), the spec's CoM weights, heading 0.
+    pub fn double_support(
+        com: [f64; 2],
+        com_vel: [f64; 2],
+        com_acc: [f64; 2],
+        pelvis_height: f64,
+        pelvis_height_vel: f64,
+    ) -> Self {
+        OscReference {
+            com,
+            com_vel,
+            com_acc,
+            pelvis_height,
+            pelvis_height_vel,
+            yaw: 0.0,
+            stance: [true, true],
+            contact_acc: [0.0; 3 * osc::NP],
+            com_weight: [osc::COM_WEIGHT[0], osc::COM_WEIGHT[1]],
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy)]
 pub struct OscOutput {
     /// Output-side joint torques, actuator order.
@@ -295,17 +318,13 @@ mod tests {
     fn reference(q: &[f64; NQ]) -> OscReference {
         let mut t = Tick::new();
         t.evaluate(q, &[0.0; NV]);
-        OscReference {
-            com: [t.com[0], t.com[1]],
-            com_vel: [0.0; 2],
-            com_acc: [0.0; 2],
-            pelvis_height: t.pelvis_pos[2],
-            pelvis_height_vel: 0.0,
-            yaw: 0.0,
-            stance: [true, true],
-            contact_acc: [0.0; 3 * osc::NP],
-            com_weight: [osc::COM_WEIGHT[0], osc::COM_WEIGHT[1]],
-        }
+        OscReference::double_support(
+            [t.com[0], t.com[1]],
+            [0.0; 2],
+            [0.0; 2],
+            t.pelvis_pos[2],
+            0.0,
+        )
     }
 
     #[test]

@@ -88,13 +88,13 @@ impl SwingTrajectory {
         }
         let now = self.at(t);
         let d_new = self.t1 - t;
-        for a in 0..2 {
+        for (a, &tg) in target.iter().enumerate() {
             // Rates per unit s of the new segment: d/ds = duration * d/dt.
             self.xy[a] = Quintic::fit(
                 now.p[a],
                 now.v[a] * d_new,
                 now.a[a] * d_new * d_new,
-                target[a],
+                tg,
                 0.0,
                 0.0,
             );

@@ -22,7 +22,7 @@ use crate::mujoco_sim::{CassieSim, FallKind, RenderView, SimError, default_scene
 use crate::obstacles;
 use crate::osc::{OscController, OscError, OscReference};
 use crate::planner::{Planner, PlannerError};
-use crate::scenario::{Scenario, StateSource};
+use crate::scenario::{Scenario, StateSource, Sway};
 use crate::summary::{Event, EventKind, RunResult};
 use crate::swing::SwingTrajectory;
 use cassie_generated::cassie::{NQ, NV, Tick};
@@ -104,8 +104,34 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|i| a[i] - b[i])
 }
 
+/// The CoM reference of a `[mujoco.sway]` about `com0` at `t_s`: position, velocity and
+/// acceleration. The amplitude fades in over [`SWAY_FADE_S`] (smooth envelope `e`), so the
+/// reference starts at rest; the derivatives are exact.
+pub fn sway_reference(sw: &Sway, com0: [f64; 2], t_s: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+    let w = std::f64::consts::TAU * sw.frequency_hz;
+    let (e, de, dde) = if t_s < SWAY_FADE_S {
+        let k = std::f64::consts::PI / SWAY_FADE_S;
+        (
+            0.5 * (1.0 - (k * t_s).cos()),
+            0.5 * k * (k * t_s).sin(),
+            0.5 * k * k * (k * t_s).cos(),
+        )
+    } else {
+        (1.0, 0.0, 0.0)
+    };
+    let (sn, cs) = ((w * t_s).sin(), (w * t_s).cos());
+    let a = sw.amplitude_m;
+    let mut p = com0;
+    let mut vel = [0.0; 2];
+    let mut acc = [0.0; 2];
+    p[sw.axis] += a * e * sn;
+    vel[sw.axis] = a * (de * sn + e * w * cs);
+    acc[sw.axis] = a * (dde * sn + 2.0 * de * w * cs - e * w * w * sn);
+    (p, vel, acc)
+}
+
 /// Smooth (cosine) ramp from `a` to `b` over `duration`: value and rate at `t`.
-fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
+pub fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
     if t >= duration || duration <= 0.0 {
         return (b, 0.0);
     }
@@ -194,28 +220,8 @@ pub fn run(
 
         // Reference: sway, or the standing MPC's CoP through the LIPM.
         let mut solve_time_us = None;
-        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(sw) = sc.mujoco.sway {
-            // Amplitude faded in over SWAY_FADE_S (smooth envelope e), so the reference starts
-            // at rest; position, velocity and acceleration are exact derivatives.
-            let w = std::f64::consts::TAU * sw.frequency_hz;
-            let (e, de, dde) = if t_s < SWAY_FADE_S {
-                let k = std::f64::consts::PI / SWAY_FADE_S;
-                (
-                    0.5 * (1.0 - (k * t_s).cos()),
-                    0.5 * k * (k * t_s).sin(),
-                    0.5 * k * k * (k * t_s).cos(),
-                )
-            } else {
-                (1.0, 0.0, 0.0)
-            };
-            let (sn, cs) = ((w * t_s).sin(), (w * t_s).cos());
-            let a = sw.amplitude_m;
-            let mut p = com0;
-            let mut vel = [0.0; 2];
-            let mut acc = [0.0; 2];
-            p[sw.axis] += a * e * sn;
-            vel[sw.axis] = a * (de * sn + e * w * cs);
-            acc[sw.axis] = a * (dde * sn + 2.0 * de * w * cs - e * w * w * sn);
+        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(sw) = &sc.mujoco.sway {
+            let (p, vel, acc) = sway_reference(sw, com0, t_s);
             (p, vel, acc, [f64::NAN; 2])
         } else {
             if tick % MPC_EVERY_TICKS == 0 || segment.is_none() || replan {

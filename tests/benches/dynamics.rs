@@ -30,16 +30,12 @@ use mujoco_rs::mujoco_c::{
     mj_comPos, mj_comVel, mj_crb, mj_forward, mj_fullM, mj_jac, mj_jacBody, mj_jacDot,
     mj_jacSubtreeCom, mj_kinematics, mj_makeM, mj_passive, mj_rne, mjData, mjModel,
 };
+use runtime::report::percentile_nearest_rank as percentile;
 use std::hint::black_box;
 use std::time::Instant;
 
 const N_STATES: usize = 500;
 const PASSES: usize = 10;
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    let n = sorted.len();
-    sorted[((p / 100.0 * n as f64).ceil() as usize).clamp(1, n) - 1]
-}
 
 /// A point of a body where MuJoCo evaluates a Jacobian and its derivative.
 struct Site {

@@ -20,12 +20,16 @@
 //! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
 //! overrides the warm-start margin.
 
+#[path = "common/qp_metrics.rs"]
+mod qp_metrics;
 use cassie_codegen::kkt::dense_values;
 use cassie_codegen::qp_family;
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::{ClarabelQp, IpmSolver, KktTables, QpStructure, QpValues};
 use osqp::{CscMatrix, Problem, Settings, Status};
+use qp_metrics::primal_and_gap;
+use runtime::report::percentile_nearest_rank as percentile;
 use runtime::scenario::Scenario;
 use std::borrow::Cow;
 use std::path::Path;
@@ -35,11 +39,6 @@ use std::time::Instant;
 const MAX_QPS: usize = 100_000;
 /// Passes over a benchmark family's 15 instances (each pass is one warm sequence).
 const FAMILY_PASSES: usize = 40;
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    let n = sorted.len();
-    sorted[((p / 100.0 * n as f64).ceil() as usize).clamp(1, n) - 1]
-}
 
 /// Timings and objectives of one solver over a group (`passes` passes over `qps`).
 struct Timing {
@@ -68,35 +67,6 @@ impl Timing {
     fn median(&self) -> f64 {
         percentile(&self.us, 50.0)
     }
-}
-
-/// `(primal residual / max(1, |b|), |x'Px + q'x + b'z| / max(1, |f|))` on the original data.
-fn primal_and_gap(s: &QpStructure, v: &QpValues, x: &[f64], z: &[f64]) -> (f64, f64) {
-    let mut px = vec![0.0; s.n];
-    let mut ax = vec![0.0; s.m];
-    for c in 0..s.n {
-        for k in s.p_colptr[c]..s.p_colptr[c + 1] {
-            let r = s.p_rowval[k];
-            px[r] += v.p[k] * x[c];
-            if r != c {
-                px[c] += v.p[k] * x[r];
-            }
-        }
-        for k in s.a_colptr[c]..s.a_colptr[c + 1] {
-            ax[s.a_rowval[k]] += v.a[k] * x[c];
-        }
-    }
-    let viol = (0..s.m)
-        .map(|i| {
-            let r = ax[i] - v.b[i];
-            if i < s.n_eq { r.abs() } else { r.max(0.0) }
-        })
-        .fold(0.0, f64::max);
-    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
-    let (xpx, qx, bz) = (dot(x, &px), dot(x, &v.q), dot(&v.b, z));
-    let f = 0.5 * xpx + qx;
-    let bmax = v.b.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-    (viol / bmax, (xpx + qx + bz).abs() / f.abs().max(1.0))
 }
 
 fn time_generated(
