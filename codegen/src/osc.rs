@@ -194,11 +194,12 @@ struct Cmd {
     fz_max: usize,
     fz_min: usize,
     contact_acc: usize,
+    rigid_acc: usize,
     len: usize,
 }
 
 impl Cmd {
-    fn new(nj: usize, np: usize) -> Cmd {
+    fn new(nj: usize, np: usize, nr: usize) -> Cmd {
         let mut at = 0;
         let mut take = |n: usize| {
             let s = at;
@@ -218,6 +219,7 @@ impl Cmd {
             fz_max: take(np),
             fz_min: take(np),
             contact_acc: take(3 * np),
+            rigid_acc: take(nr),
             len: 0,
         };
         Cmd { len: at, ..c }
@@ -272,7 +274,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     let (jcom_vars, jcom) = input(&mut g, "jcom", &nz(&d.com_jac));
     let (jcomd_vars, jcomd) = input(&mut g, "jcomd", &nz(&d.com_jdotv));
     let (jp_vars, jp) = input(&mut g, "jp", &nz(&d.pelvis_jac));
-    let cmd = Cmd::new(nj, np);
+    let cmd = Cmd::new(nj, np, nr);
     let c_vars = g.vars("c", cmd.len);
     let c = |k: usize| c_vars[k];
 
@@ -425,10 +427,12 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     block(&mut blocks, "loop_closure", start, a_rows.len());
     let start = a_rows.len();
     for (k, &d) in rigid.iter().enumerate() {
+        // vdot_j = a_j: zero holds the spring rigid; a damping target (runtime) bleeds off the
+        // spring's oscillation, which the rigid model cannot see.
         let mut row = vec![zero; n];
         row[d] = g.one();
         a_rows.push(row);
-        b_rows.push(zero);
+        b_rows.push(c(cmd.rigid_acc + k));
         names.push(format!("rigid.{}", osc.rigid_joints[k]));
     }
     block(&mut blocks, "rigid_joints", start, a_rows.len());
@@ -599,6 +603,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         quote!([#(#l),*])
     };
     let nr_ = lit(nr);
+    let rigid_dofs = usz(&rigid);
     let (nl_, np_, nu_, nj_, n_, m_, neq_) = (
         lit(nl),
         lit(np),
@@ -668,6 +673,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
     let (o_ha, o_wh) = (lit(cmd.height_acc), lit(cmd.w_height));
     let (o_fmin, e_fmin) = (lit(cmd.fz_min), lit(cmd.fz_min + np));
     let (o_cacc, e_cacc) = (lit(cmd.contact_acc), lit(cmd.contact_acc + 3 * np));
+    let (o_racc, e_racc) = (lit(cmd.rigid_acc), lit(cmd.rigid_acc + nr));
     let ends = [
         cmd.com_acc + 3,
         cmd.ori_acc + 3,
@@ -705,6 +711,8 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
         pub const NJ: usize = #nj_;
         /// Joints held rigid in the QP (spring joints), one constraint force each.
         pub const NR: usize = #nr_;
+        /// Their velocity indices.
+        pub const RIGID_DOFS: [usize; NR] = #rigid_dofs;
         /// Decision variables: `[vdot (NV), tau (NU), f (3 NP), lambda (NL), lambda_rigid (NR)]`.
         pub const N: usize = #n_;
         /// Constraint rows (the first `N_EQ` are equalities).
@@ -792,6 +800,8 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
             /// Per contact point (3 each): target acceleration, world (0 in stance; the swing
             /// trajectory's PD target in swing).
             pub contact_acc: [f64; 3 * NP],
+            /// Per rigid joint: its acceleration in the QP (0 = rigid; a damping target).
+            pub rigid_acc: [f64; NR],
         }
 
         impl OscCommand {
@@ -810,6 +820,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                     max_normal_force: [MAX_NORMAL_FORCE; NP],
                     min_normal_force: [MIN_NORMAL_FORCE; NP],
                     contact_acc: [0.0; 3 * NP],
+                    rigid_acc: [0.0; NR],
                 }
             }
 
@@ -827,6 +838,7 @@ pub fn files(osc: &OscSpec, robot: &RobotSpec) -> Result<Vec<(String, String)>, 
                 c[#o_fz..#e_fz].copy_from_slice(&self.max_normal_force);
                 c[#o_fmin..#e_fmin].copy_from_slice(&self.min_normal_force);
                 c[#o_cacc..#e_cacc].copy_from_slice(&self.contact_acc);
+                c[#o_racc..#e_racc].copy_from_slice(&self.rigid_acc);
                 c
             }
         }

@@ -41,6 +41,11 @@ use crate::mujoco_sim::{IMU_OFFSET_IN_PELVIS, Sensors};
 /// 11 cm between the points, ten times the height jitter encoder noise causes.
 pub const LIFT_M: f64 = 0.003;
 
+/// Innovation gate: chi-square with 2 degrees of freedom at 99.99 % (18.4). A foot that is
+/// landing, bouncing or slipping violates the static-foot model by far more (0.3-3 m/s against a
+/// 0.05 m/s measurement std, measured in MuJoCo stepping); a static one passes.
+pub const INNOVATION_GATE: f64 = 18.4;
+
 /// Gravity, world frame, m/s^2 (the model's, `cassie::GRAVITY`).
 const GRAVITY: [f64; 3] = cassie_generated::cassie::GRAVITY;
 
@@ -65,6 +70,11 @@ pub struct EstimatorParams {
     /// Initial position / velocity uncertainty (the filter starts from a given true state).
     pub init_pos_std: f64,
     pub init_vel_std: f64,
+    /// Flat, level ground: a contact point anchors at the height the first contact points had
+    /// (the floor), not at the drifting estimate. Leg odometry alone lets the height error
+    /// accumulate step by step (2-5 mm per step, measured in MuJoCo stepping); with flat
+    /// ground the height is observable. Off for uneven terrain.
+    pub flat_ground: bool,
 }
 
 impl Default for EstimatorParams {
@@ -75,6 +85,7 @@ impl Default for EstimatorParams {
             vel_std: 0.05,
             init_pos_std: 0.001,
             init_vel_std: 0.01,
+            flat_ground: true,
         }
     }
 }
@@ -97,6 +108,10 @@ pub struct RejectCounts {
     pub kinematics: u64,
     /// Updates whose output was non-finite and replaced by the last good estimate.
     pub output: u64,
+    /// Foot-point measurements rejected by the innovation gate (a foot still landing, bouncing
+    /// or slipping; the point is re-anchored). Not counted in `total`: it is filtering, not bad
+    /// input.
+    pub gated: u64,
 }
 
 impl RejectCounts {
@@ -124,6 +139,8 @@ pub struct Estimator {
     accel: [f64; 3],
     /// World anchor of each contact point (foot, then toe/heel) while it is on the ground.
     anchors: [[Option<[f64; 3]>; 2]; 2],
+    /// Floor height per contact point (toe, heel of left, right foot), from the first anchors.
+    ground_z: [Option<f64>; 4],
     rejects: RejectCounts,
     q_out: [f64; NQ],
     v_out: [f64; NV],
@@ -157,6 +174,7 @@ impl Estimator {
             joint_v: std::array::from_fn(|k| fin(v0[6 + k])),
             accel: [0.0; 3],
             anchors: [[None; 2]; 2],
+            ground_z: [None; 4],
             rejects: RejectCounts::default(),
             q_out: [0.0; NQ],
             v_out: [0.0; NV],
@@ -253,11 +271,30 @@ impl Estimator {
                     continue;
                 }
                 let r = rel[p];
-                let anchor = *self.anchors[foot][p].get_or_insert(
-                    // Touchdown of this point: it is where the (predicted) estimate puts it.
-                    [self.pos[0] + r[0], self.pos[1] + r[1], self.pos[2] + r[2]],
-                );
-                // Two points of one flat foot carry the information of one foot point.
+                let anchor = match self.anchors[foot][p] {
+                    Some(a) => a,
+                    None => {
+                        // Touchdown of this point: where the (predicted) estimate puts it, at the
+                        // floor's height when the ground is flat.
+                        let mut a = [self.pos[0] + r[0], self.pos[1] + r[1], self.pos[2] + r[2]];
+                        if self.params.flat_ground {
+                            a[2] = *self.ground_z[2 * foot + p].get_or_insert(a[2]);
+                        }
+                        self.anchors[foot][p] = Some(a);
+                        a
+                    }
+                };
+                // Two points of one flat foot carry the information of one foot point. A point
+                // whose measurement is implausible on any axis is not static: skip it and
+                // re-anchor it when it is.
+                let plausible = (0..3).all(|k| {
+                    self.innovation_ok(k, anchor[k] - r[k], -vel[p][k], rp * n_down, rv * n_down)
+                });
+                if !plausible {
+                    self.rejects.gated += 1;
+                    self.anchors[foot][p] = None;
+                    continue;
+                }
                 for k in 0..3 {
                     self.kf_update(k, anchor[k] - r[k], -vel[p][k], rp * n_down, rv * n_down);
                 }
@@ -280,6 +317,20 @@ impl Estimator {
             let jac = &self.tick.contact_jac[row * NV..(row + 1) * NV];
             (3..NV).map(|c| jac[c] * v[c]).sum()
         })
+    }
+
+    /// Whether `z = [p, v]` on axis `k` is consistent with the prediction: squared Mahalanobis
+    /// distance of the innovation below [`INNOVATION_GATE`].
+    fn innovation_ok(&self, k: usize, zp: f64, zv: f64, rp: f64, rv: f64) -> bool {
+        let [pp, pv, vv] = self.cov[k];
+        let (s11, s12, s22) = (pp + rp, pv, vv + rv);
+        let det = s11 * s22 - s12 * s12;
+        if !(det.is_finite() && det > 0.0) {
+            return false;
+        }
+        let (ep, ev) = (zp - self.pos[k], zv - self.vel[k]);
+        let d2 = (s22 * ep * ep - 2.0 * s12 * ep * ev + s11 * ev * ev) / det;
+        d2 <= INNOVATION_GATE
     }
 
     /// Measurement update of axis `k` with `z = [p, v]`, `H = I`, `R = diag(rp, rv)`.

@@ -35,6 +35,10 @@ pub const CONTROL_DT_S: f64 = 0.001;
 pub const MPC_EVERY_TICKS: usize = 5;
 /// Time over which the pelvis height reference moves from the start height to the command.
 pub const HEIGHT_RAMP_S: f64 = 1.0;
+/// After a touchdown the new stance foot is kept out of the estimator's leg-kinematics update
+/// for this long (s): at the scheduled touchdown the foot may still be landing or bouncing, and
+/// anchoring a moving foot corrupts the pelvis velocity (the IMU bridges the gap).
+pub const ESTIMATOR_SETTLE_S: f64 = 0.03;
 /// CoM x/y task weight in single support (see the reference construction).
 pub const SINGLE_SUPPORT_COM_WEIGHT: f64 = 0.0;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
@@ -204,12 +208,17 @@ pub fn run(
     let mut swing: Option<(Side, SwingTrajectory, [[f64; 3]; 2])> = None;
     let mut replan = false;
     let mut steps_taken = 0;
+    // Last touchdown time per foot: the estimator trusts a new stance foot only once the impact
+    // has settled.
+    let mut touched_down_at = [f64::NEG_INFINITY; 2];
 
     for tick in 0..n_ticks {
         let t_s = tick as f64 * CONTROL_DT_S;
         let sensors = sim.sensors();
         let dt = if tick == 0 { 0.0 } else { CONTROL_DT_S };
-        let (qe, ve) = estimator.update(&sensors, stance, dt);
+        let est_stance =
+            std::array::from_fn(|k| stance[k] && t_s - touched_down_at[k] >= ESTIMATOR_SETTLE_S);
+        let (qe, ve) = estimator.update(&sensors, est_stance, dt);
         let (qt, vt) = sim.ground_truth();
         let (q, v): (&[f64; NQ], &[f64; NV]) = match sc.mujoco.state {
             StateSource::Estimated => (&qe, &ve),
@@ -248,8 +257,9 @@ pub fn run(
                             let pts = foot_points(&t_ctrl, k);
                             let c = mid(pts[0], pts[1]);
                             let t1 = t_s + (planner.step_period_s() - planner.t_in_step);
+                            // The foot unloads for UNLOAD_S before it moves (see osc).
                             let traj = SwingTrajectory::new(
-                                t_s,
+                                (t_s + crate::osc::UNLOAD_S).min(t1 - 0.1),
                                 t1,
                                 c,
                                 target.unwrap_or([c[0], c[1]]),
@@ -419,6 +429,7 @@ pub fn run(
                 pos_in_world: [landed[0], landed[1]],
             });
             steps_taken += 1;
+            touched_down_at[foot_index(side)] = t_s + CONTROL_DT_S;
             swing = None;
             replan = true;
         }

@@ -521,3 +521,37 @@ fn renders_the_robot_headless_or_says_why_not() {
         Err(e) => panic!("rendering failed: {e}"),
     }
 }
+
+/// A stance foot whose kinematics suddenly imply a 3 m/s slip (a corrupted tarsus rate, as at
+/// an impact or a slip) is rejected by the innovation gate instead of dragging the pelvis
+/// velocity estimate; at rest the flat-ground anchors keep the height exact.
+#[test]
+fn estimator_gates_implausible_foot_motion() {
+    let sim = load();
+    let (q0, v0) = sim.ground_truth();
+    let mut est = Estimator::new(&q0, &v0);
+    let good = sim.sensors();
+    for _ in 0..50 {
+        est.update(&good, [true, true], 0.001);
+    }
+    let mut bad = good;
+    // Left tarsus rate (joint encoders: shin, tarsus, foot per leg): 8 rad/s moves the left
+    // foot at ~3 m/s relative to the pelvis.
+    bad.joint_vel[1] = 8.0;
+    let before = est.rejects().gated;
+    for _ in 0..5 {
+        let (_, v) = est.update(&bad, [true, true], 0.001);
+        let speed = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+        // The right foot still measures rest; the left one must not pull the estimate.
+        assert!(
+            speed < 0.1,
+            "pelvis speed estimate {speed} m/s from a slipping foot"
+        );
+    }
+    assert!(
+        est.rejects().gated > before,
+        "the slipping foot was not gated"
+    );
+    let (q, _) = est.update(&good, [true, true], 0.001);
+    assert!((q[2] - q0[2]).abs() < 2e-3, "height {} vs {}", q[2], q0[2]);
+}

@@ -21,6 +21,8 @@ pub const NL: usize = 2;
 pub const NJ: usize = 14;
 /// Joints held rigid in the QP (spring joints), one constraint force each.
 pub const NR: usize = 2;
+/// Their velocity indices.
+pub const RIGID_DOFS: [usize; NR] = [10, 17];
 /// Decision variables: `[vdot (NV), tau (NU), f (3 NP), lambda (NL), lambda_rigid (NR)]`.
 pub const N: usize = 46;
 /// Constraint rows (the first `N_EQ` are equalities).
@@ -33,7 +35,7 @@ pub const IX_TAU: usize = NV;
 pub const IX_F: usize = NV + NU;
 pub const IX_LAMBDA: usize = NV + NU + 3 * NP;
 pub const IX_RIGID: usize = NV + NU + 3 * NP + NL;
-const NCMD: usize = 53;
+const NCMD: usize = 55;
 /// Spec defaults.
 pub const FRICTION: f64 = 0.75;
 pub const MAX_NORMAL_FORCE: f64 = 450.0;
@@ -294,6 +296,8 @@ pub struct OscCommand {
     /// Per contact point (3 each): target acceleration, world (0 in stance; the swing
     /// trajectory's PD target in swing).
     pub contact_acc: [f64; 3 * NP],
+    /// Per rigid joint: its acceleration in the QP (0 = rigid; a damping target).
+    pub rigid_acc: [f64; NR],
 }
 impl OscCommand {
     /// The spec's weights, zero accelerations, every contact loaded.
@@ -311,6 +315,7 @@ impl OscCommand {
             max_normal_force: [MAX_NORMAL_FORCE; NP],
             min_normal_force: [MIN_NORMAL_FORCE; NP],
             contact_acc: [0.0; 3 * NP],
+            rigid_acc: [0.0; NR],
         }
     }
     fn as_array(&self) -> [f64; NCMD] {
@@ -327,6 +332,7 @@ impl OscCommand {
         c[33..37].copy_from_slice(&self.max_normal_force);
         c[37..41].copy_from_slice(&self.min_normal_force);
         c[41..53].copy_from_slice(&self.contact_acc);
+        c[53..55].copy_from_slice(&self.rigid_acc);
         c
     }
 }
