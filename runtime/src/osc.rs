@@ -28,9 +28,6 @@ pub const SWING_FORCE_N: f64 = 1.0;
 /// Acceleration target of the rigid (spring) joints per unit of their velocity, 1/s: the QP
 /// holds them rigid but asks their measured oscillation to decay at this rate.
 pub const SPRING_DAMPING: f64 = 50.0;
-/// Lift-off unloading time, s: a foot leaving stance keeps contact while its force ceiling
-/// ramps to the swing value (its swing trajectory starts after this).
-pub const UNLOAD_S: f64 = 0.05;
 /// Ticks a failed solve may reuse the last good torques before they decay.
 pub const HOLD_TICKS: u32 = 20;
 
@@ -105,8 +102,7 @@ pub struct OscController {
     posture: [f64; osc::NJ],
     /// Time each foot last became stance (for the force ramp); None while in swing.
     loaded_since: [Option<f64>; 2],
-    /// Time each foot last left stance (for the unloading ramp); None while in stance.
-    unloaded_since: [Option<f64>; 2],
+
     last_tau: [f64; NU],
     last_forces: [f64; 3 * osc::NP],
     failures: u32,
@@ -147,7 +143,7 @@ impl OscController {
             cmd,
             posture,
             loaded_since: [Some(f64::NEG_INFINITY); 2],
-            unloaded_since: [None; 2],
+
             last_tau: [0.0; NU],
             last_forces: [0.0; 3 * osc::NP],
             failures: 0,
@@ -249,28 +245,7 @@ impl OscController {
 
         // Contacts: stance weight and ramped force limit per point.
         for foot in 0..2 {
-            let unloading = !r.stance[foot] && {
-                let since = *self.unloaded_since[foot].get_or_insert(t_s);
-                t_s - since < UNLOAD_S
-            };
             if r.stance[foot] {
-                self.unloaded_since[foot] = None;
-            }
-            if unloading {
-                // Lift-off: the foot stays a (zero-acceleration) contact while its force
-                // ceiling falls to the swing value, so the load moves over smoothly instead of
-                // as a step (which excites the stance leg's springs).
-                self.loaded_since[foot] = None;
-                let since = self.unloaded_since[foot].unwrap_or(t_s);
-                let left = (1.0 - (t_s - since) / UNLOAD_S).clamp(0.0, 1.0);
-                for k in 0..POINTS_PER_FOOT {
-                    let p = foot * POINTS_PER_FOOT + k;
-                    self.cmd.contact_weight[p] = osc::CONTACT_WEIGHT;
-                    self.cmd.contact_acc[3 * p..3 * p + 3].fill(0.0);
-                    self.cmd.max_normal_force[p] = SWING_FORCE_N.max(left * osc::MAX_NORMAL_FORCE);
-                    self.cmd.min_normal_force[p] = 0.0;
-                }
-            } else if r.stance[foot] {
                 let since = *self.loaded_since[foot].get_or_insert(t_s);
                 let ramp = if osc::FORCE_RAMP_S > 0.0 {
                     ((t_s - since) / osc::FORCE_RAMP_S).clamp(0.0, 1.0)

@@ -257,9 +257,8 @@ pub fn run(
                             let pts = foot_points(&t_ctrl, k);
                             let c = mid(pts[0], pts[1]);
                             let t1 = t_s + (planner.step_period_s() - planner.t_in_step);
-                            // The foot unloads for UNLOAD_S before it moves (see osc).
                             let traj = SwingTrajectory::new(
-                                (t_s + crate::osc::UNLOAD_S).min(t1 - 0.1),
+                                t_s,
                                 t1,
                                 c,
                                 target.unwrap_or([c[0], c[1]]),

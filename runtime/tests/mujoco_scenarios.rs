@@ -100,3 +100,17 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
         "{fall}"
     );
 }
+
+/// Issue 6, partial: stepping in place on the true state for 20 s (time-based schedule,
+/// swing trajectories to the step MPC's footholds, force-ramped contact switching). On the
+/// estimated state it still falls (see `specs/scenarios/mujoco/step_in_place.toml`).
+#[test]
+fn steps_in_place_for_20_s_on_the_true_state() {
+    let s = run("step_in_place_ground_truth");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 19.99, "ended at {} s", s.simulated_s);
+    // 0.4 s steps: 50 touchdowns in 20 s.
+    assert!(s.steps_taken >= 49, "{} steps", s.steps_taken);
+    assert!(wb.osc_failures < 20, "{} OSC failures", wb.osc_failures);
+}
