@@ -120,7 +120,7 @@ pub struct WholeBodyRecord {
     /// True whole-body centre of mass and its reference.
     pub com_true: [f64; 3],
     pub com_ref: [f64; 3],
-    /// Wall time of the OSC QP solve this tick, microseconds.
+    /// Wall time of the OSC this tick (dynamics, PD laws, QP fill and solve), microseconds.
     pub osc_solve_us: f64,
     pub osc_status: OscStatus,
 }

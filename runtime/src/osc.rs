@@ -82,6 +82,7 @@ pub struct OscOutput {
     /// Commanded contact forces, 3 per contact point (world).
     pub forces: [f64; 3 * osc::NP],
     pub status: OscStatus,
+    /// Wall time of the whole OSC step: dynamics evaluation, task PD laws, QP fill and solve.
     pub solve_us: f64,
     pub iterations: u32,
     /// CoM of the state the controller used (world), for logs.

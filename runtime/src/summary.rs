@@ -141,7 +141,8 @@ pub struct WholeBodySummary {
     pub estimator_pos_max_error_m: [f64; 3],
     /// Same for the pelvis linear velocity, m/s.
     pub estimator_vel_rms_error_mps: [f64; 3],
-    /// OSC QP solve wall time per tick, microseconds, and ticks whose solve failed.
+    /// OSC wall time per tick (dynamics, PD laws, QP fill and solve), microseconds, and ticks
+    /// whose solve failed.
     pub osc_solve_median_us: f64,
     pub osc_solve_p95_us: f64,
     pub osc_solve_max_us: f64,
