@@ -155,7 +155,10 @@ impl OscSpec {
         nonneg("tasks.swing.weight", s.tasks.swing.weight)?;
         nonneg("tasks.swing.kp", s.tasks.swing.kp)?;
         nonneg("tasks.swing.kd", s.tasks.swing.kd)?;
-        nonneg("swing_trajectory.apex_height_m", s.swing_trajectory.apex_height_m)?;
+        nonneg(
+            "swing_trajectory.apex_height_m",
+            s.swing_trajectory.apex_height_m,
+        )?;
         nonneg(
             "swing_trajectory.touchdown_velocity_mps",
             s.swing_trajectory.touchdown_velocity_mps,
