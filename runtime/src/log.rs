@@ -31,6 +31,14 @@ pub enum Side {
 }
 
 impl Side {
+    /// Index of this foot in `[left, right]` arrays (feet, contact flags, contact points).
+    pub fn index(self) -> usize {
+        match self {
+            Side::Left => 0,
+            Side::Right => 1,
+        }
+    }
+
     pub fn other(self) -> Side {
         match self {
             Side::Left => Side::Right,

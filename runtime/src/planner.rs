@@ -162,14 +162,6 @@ pub struct Planner {
     scratch: Vec<usize>,
 }
 
-/// Index of a foot in `Planner::feet`.
-fn foot_index(s: Side) -> usize {
-    match s {
-        Side::Left => 0,
-        Side::Right => 1,
-    }
-}
-
 impl Planner {
     /// Builds every solver once and applies the scenario's overrides (an override of a quantity
     /// the compiled spec did not mark tunable is an error naming the spec to change).
@@ -405,10 +397,10 @@ impl Planner {
     /// once the step completes).
     fn monitor_centre(&self) -> [f64; 2] {
         if self.mode == Mode::Step {
-            let stance = self.feet[foot_index(self.stance)];
+            let stance = self.feet[self.stance.index()];
             let swing = self
                 .next_foothold
-                .unwrap_or(self.feet[foot_index(self.stance.other())]);
+                .unwrap_or(self.feet[self.stance.other().index()]);
             [(stance[0] + swing[0]) / 2.0, (stance[1] + swing[1]) / 2.0]
         } else {
             self.feet_centre()
@@ -432,7 +424,7 @@ impl Planner {
         let i = self.step_solver_index(stance, phase_node)?;
         self.fill_common(Which::Step(i), t_s, x0);
         let s = &mut self.steps[i];
-        s.input.foot = self.feet[foot_index(stance)];
+        s.input.foot = self.feet[stance.index()];
         let tstep = s.mpc.step_period_s;
         let sw = |j: usize| {
             if places_left_foot(stance, j) {
@@ -571,8 +563,8 @@ impl Planner {
         }
         self.t_in_step = 0.0;
         let swing = self.stance.other();
-        let landed = self.next_foothold.unwrap_or(self.feet[foot_index(swing)]);
-        self.feet[foot_index(swing)] = landed;
+        let landed = self.next_foothold.unwrap_or(self.feet[swing.index()]);
+        self.feet[swing.index()] = landed;
         self.next_foothold = None;
         self.stance = swing;
         self.just_touched_down = true;

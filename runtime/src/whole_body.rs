@@ -16,7 +16,7 @@
 //! every MPC update; at the scheduled touchdown the foot's measured position becomes the new
 //! stance foot, the OSC ramps its force limit in, and the MPC replans at once.
 
-use crate::estimator::Estimator;
+use crate::estimator::{Estimator, pelvis_pose};
 use crate::log::{Foothold, Mode, ObstacleInfo, RunLog, Side, TickRecord, WholeBodyRecord};
 use crate::mujoco_sim::{CassieSim, FallKind, RenderView, SimError, default_scene_path};
 use crate::obstacles;
@@ -54,43 +54,14 @@ pub enum WholeBodyError {
     Planner(#[from] PlannerError),
 }
 
-/// ZYX Euler angles (roll, pitch, yaw) of a row-major rotation matrix.
-fn rpy(r: &[f64; 9]) -> [f64; 3] {
-    let pitch = (-r[6]).clamp(-1.0, 1.0).asin();
-    [r[7].atan2(r[8]), pitch, r[3].atan2(r[0])]
-}
-
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
-}
-
-/// Pose `[x, y, z, roll, pitch, yaw]` and linear velocity of the pelvis from a tick.
-fn pelvis(t: &Tick, v: &[f64; NV]) -> ([f64; 6], [f64; 3]) {
-    let e = rpy(&t.pelvis_rot);
-    (
-        [
-            t.pelvis_pos[0],
-            t.pelvis_pos[1],
-            t.pelvis_pos[2],
-            e[0],
-            e[1],
-            e[2],
-        ],
-        [v[0], v[1], v[2]],
-    )
 }
 
 /// CoM position and velocity of a tick.
 fn com_state(t: &Tick, v: &[f64; NV]) -> ([f64; 3], [f64; 3]) {
     let vel = std::array::from_fn(|a| dot(&t.com_jac[a * NV..(a + 1) * NV], v));
     (t.com, vel)
-}
-
-fn foot_index(s: Side) -> usize {
-    match s {
-        Side::Left => 0,
-        Side::Right => 1,
-    }
 }
 
 /// Toe and heel of foot `k` (0 left, 1 right), world, from a tick (CONTACT_POINTS order).
@@ -253,7 +224,7 @@ pub fn run(
                         }
                         _ => {
                             // Lift-off: the swing foot's centre and each point's offset from it.
-                            let k = foot_index(side);
+                            let k = side.index();
                             let pts = foot_points(&t_ctrl, k);
                             let c = mid(pts[0], pts[1]);
                             let t1 = t_s + (planner.step_period_s() - planner.t_in_step);
@@ -291,14 +262,14 @@ pub fn run(
         // Contact schedule (time-based, from the planner's step clock) and swing targets.
         stance = match (mode, &swing) {
             (Mode::Step, Some((side, _, _))) => {
-                let k = foot_index(*side);
+                let k = side.index();
                 [k != 0, k != 1]
             }
             _ => [true, true],
         };
         let mut contact_acc = [0.0; 12];
         if let Some((side, traj, off)) = &swing {
-            let k = foot_index(*side);
+            let k = side.index();
             let r = traj.at(t_s);
             for (j, o) in off.iter().enumerate() {
                 let row = 3 * (2 * k + j);
@@ -350,12 +321,9 @@ pub fn run(
         // Log this tick (true state from the simulator).
         t_true.evaluate(&qt, &vt);
         let (com_t, comv_t) = com_state(&t_true, &vt);
-        let (pose_t, vel_t) = pelvis(&t_true, &vt);
-        let (pose_e, vel_e) = {
-            let mut te = Tick::new();
-            te.evaluate(&qe, &ve);
-            pelvis(&te, &ve)
-        };
+        // The pelvis pose is in q itself (the root coordinates): no dynamics evaluation needed.
+        let (pose_t, vel_t) = (pelvis_pose(&qt), [vt[0], vt[1], vt[2]]);
+        let (pose_e, vel_e) = (pelvis_pose(&qe), [ve[0], ve[1], ve[2]]);
         let com_xy = [com_t[0], com_t[1]];
         for (i, ob) in sc.obstacles.iter().enumerate() {
             if ob.present_at(t_s) && !collided[i] {
@@ -419,16 +387,16 @@ pub fn run(
                 StateSource::GroundTruth => sim.ground_truth(),
             };
             t_ctrl.evaluate(&qn, &vn);
-            let pts = foot_points(&t_ctrl, foot_index(side));
+            let pts = foot_points(&t_ctrl, side.index());
             let landed = mid(pts[0], pts[1]);
-            planner.feet[foot_index(side)] = [landed[0], landed[1]];
+            planner.feet[side.index()] = [landed[0], landed[1]];
             footholds.push(Foothold {
                 t_s: t_s + CONTROL_DT_S,
                 side,
                 pos_in_world: [landed[0], landed[1]],
             });
             steps_taken += 1;
-            touched_down_at[foot_index(side)] = t_s + CONTROL_DT_S;
+            touched_down_at[side.index()] = t_s + CONTROL_DT_S;
             swing = None;
             replan = true;
         }
