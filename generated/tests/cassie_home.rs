@@ -1,38 +1,14 @@
 //! The generated Cassie model at the MJCF `home` keyframe, against facts measured on the full
 //! MuJoCo model (its README): pelvis z 1.006 m, whole-body CoM z 0.877 m, feet on the floor.
 
-use cassie_generated::cassie::{self, NQ, NV, Tick};
-
-/// `home` qpos of the full model (35 values), mapped to the reduced coordinates.
-fn home() -> [f64; NQ] {
-    #[rustfmt::skip]
-    let full = [0.0, 0.0, 1.0059301, 1.0, 0.0, 0.0, 0.0, 0.00449956, 0.0, 0.497301, 0.97861,
-        -0.0164104, 0.0177766, -0.204298, -1.1997, 0.0, 1.42671, -2.25907e-06, -1.52439, 1.50645,
-        -1.59681, -0.00449956, 0.0, 0.497301, 0.97874, 0.0038687, -0.0151572, -0.204509, -1.1997,
-        0.0, 1.42671, 0.0, -1.52439, 1.50645, -1.59681];
-    // Per leg in qpos: roll yaw pitch rod(4) knee shin tarsus heel crank plantar foot.
-    let leg = |o: usize| {
-        [
-            full[o],
-            full[o + 1],
-            full[o + 2],
-            full[o + 7],
-            full[o + 8],
-            full[o + 9],
-            full[o + 13],
-        ]
-    };
-    let mut q = [0.0; NQ];
-    q[..7].copy_from_slice(&full[..7]);
-    q[7..14].copy_from_slice(&leg(7));
-    q[14..21].copy_from_slice(&leg(21));
-    q
-}
+use cassie_generated::cassie::{self, NV, Tick};
 
 #[test]
 fn home_pose_matches_the_full_model_facts() {
+    // The importer's copy of the keyframe (reduced coordinates of the MJCF's qpos).
+    assert_eq!(cassie::KEYFRAME, "home");
     let mut t = Tick::new();
-    t.evaluate(&home(), &[0.0; NV]);
+    t.evaluate(&cassie::KEYFRAME_Q, &[0.0; NV]);
     // CoM z is quoted to the millimetre; the lumped linkage (0.4 kg per leg, moved by less
     // than its own size) shifts the CoM by well under that.
     assert!((t.com[2] - 0.877).abs() < 1.5e-3, "com {:?}", t.com);

@@ -296,34 +296,6 @@ mod tests {
     use super::*;
     use cassie_generated::cassie::TOTAL_MASS;
 
-    /// The `home` keyframe in reduced coordinates (pelvis, then per leg roll yaw pitch knee shin
-    /// tarsus foot).
-    fn home() -> [f64; NQ] {
-        [
-            0.0,
-            0.0,
-            1.0059301,
-            1.0,
-            0.0,
-            0.0,
-            0.0,
-            0.00449956,
-            0.0,
-            0.497301,
-            -1.1997,
-            0.0,
-            1.42671,
-            -1.59681,
-            -0.00449956,
-            0.0,
-            0.497301,
-            -1.1997,
-            0.0,
-            1.42671,
-            -1.59681,
-        ]
-    }
-
     fn reference(q: &[f64; NQ]) -> OscReference {
         let mut t = Tick::new();
         t.evaluate(q, &[0.0; NV]);
@@ -339,7 +311,7 @@ mod tests {
     #[test]
     fn at_rest_the_contact_forces_carry_the_weight() {
         for choice in [SolverChoice::Generated, SolverChoice::Clarabel] {
-            let q = home();
+            let q = cassie_generated::cassie::KEYFRAME_Q;
             let mut c = OscController::new(choice, &q).unwrap();
             let out = c.tick(0.0, &q, &[0.0; NV], &reference(&q));
             assert_eq!(out.status, OscStatus::Solved, "{choice:?}");

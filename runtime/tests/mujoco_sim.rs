@@ -51,24 +51,6 @@ fn load() -> CassieSim {
     CassieSim::load(&path).unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// Home keyframe values of the reduced hinges (JOINT_NAMES order), read off `cassie.xml`.
-const HOME_JOINTS: [f64; 14] = [
-    0.00449956,
-    0.0,
-    0.497301,
-    -1.1997,
-    0.0,
-    1.42671,
-    -1.59681,
-    -0.00449956,
-    0.0,
-    0.497301,
-    -1.1997,
-    0.0,
-    1.42671,
-    -1.59681,
-];
-
 #[test]
 fn missing_model_is_a_typed_error_naming_the_path() {
     let err = CassieSim::load(std::path::Path::new("/nonexistent/scene.xml")).unwrap_err();
@@ -82,8 +64,9 @@ fn ground_truth_at_home_matches_keyframe_and_generated_kinematics() {
     let sim = load();
     assert_eq!(sim.time(), 0.0);
     let (q, v) = sim.ground_truth();
-    assert_eq!(q[..7], [0.0, 0.0, 1.0059301, 1.0, 0.0, 0.0, 0.0]);
-    assert_eq!(q[7..], HOME_JOINTS);
+    // MuJoCo's `home` against the importer's reading of the same keyframe, bit for bit.
+    assert_eq!(cassie_generated::cassie::KEYFRAME, "home");
+    assert_eq!(q, cassie_generated::cassie::KEYFRAME_Q);
     assert!(v.iter().all(|&x| x == 0.0));
     assert_eq!(sim.torque_limits(), TORQUE_LIMITS);
     assert_eq!(sim.actuated_dofs(), ACTUATED_DOFS);

@@ -169,6 +169,16 @@ pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
         let lim = f64s(&[lo.min(hi), lo.max(hi)]);
         actuators.push(quote!(ActuatorDef { name: #name, joint: #joint, dof: #dof, gear: #gear, torque_range: #lim }));
     }
+    let keyframe = spec.keyframe.as_ref().map(|k| {
+        let (name, q) = (&k.name, f64s(&k.q));
+        let doc = format!(" The MJCF keyframe `{}` in these coordinates.", k.name);
+        quote! {
+            /// Name of the import's keyframe.
+            pub const KEYFRAME: &str = #name;
+            #[doc = #doc]
+            pub const KEYFRAME_Q: [f64; NQ] = #q;
+        }
+    });
     let gravity = f64s(&spec.gravity);
     let total_mass = Literal::f64_unsuffixed(spec.body.iter().map(|b| b.mass).sum());
 
@@ -216,6 +226,7 @@ pub fn files(spec: &RobotSpec) -> Result<Vec<(String, String)>, String> {
         pub const LOOPS: [DistanceLoop; #nl] = [#(#loops),*];
         /// Motors, in the model's actuator order, with output-side torque ranges.
         pub const ACTUATORS: [ActuatorDef; #na] = [#(#actuators),*];
+        #keyframe
 
         /// Everything one control tick needs, evaluated by [`Tick::evaluate`].
         #[derive(Debug, Clone, PartialEq)]

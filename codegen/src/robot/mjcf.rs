@@ -1025,6 +1025,17 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
             return Err(format!("point `{}`: body `{}` is not kept", p.name, p.body));
         }
     }
+    // The keyframe in reduced coordinates: root (free joint) qpos, then the kept hinges.
+    let root_joint = model.bodies[order[0]]
+        .joint
+        .as_ref()
+        .ok_or("the root body has no free joint")?;
+    let mut key_q = key[root_joint.qpos_adr..root_joint.qpos_adr + 7].to_vec();
+    for &b in &order[1..] {
+        if let Some(j) = &model.bodies[b].joint {
+            key_q.push(key[j.qpos_adr]);
+        }
+    }
     Ok(RobotSpec {
         name: recipe.name.clone(),
         source: recipe.mjcf.clone(),
@@ -1034,6 +1045,10 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
         point: recipe.point.clone(),
         distance,
         actuator: model.motors.clone(),
+        keyframe: Some(super::spec::Keyframe {
+            name: recipe.keyframe.clone(),
+            q: key_q,
+        }),
     })
 }
 

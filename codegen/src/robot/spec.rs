@@ -29,6 +29,17 @@ pub struct RobotSpec {
     /// Motors, in the model's actuator order.
     #[serde(default)]
     pub actuator: Vec<Actuator>,
+    /// The import's keyframe in reduced coordinates (the full model's qpos of the kept joints).
+    #[serde(default)]
+    pub keyframe: Option<Keyframe>,
+}
+
+/// A named configuration, `nq` values (root position, root quaternion, hinges).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Keyframe {
+    pub name: String,
+    pub q: Vec<f64>,
 }
 
 /// A motor driving a kept hinge: output torque = gear * ctrl, ctrl within `ctrl_range`.
@@ -231,6 +242,16 @@ impl RobotSpec {
                     a.name
                 ));
             }
+        }
+        if let Some(k) = &self.keyframe
+            && (k.q.len() != self.nq() || k.q.iter().any(|x| !x.is_finite()))
+        {
+            return Err(format!(
+                "keyframe `{}`: needs {} finite values, found {}",
+                k.name,
+                self.nq(),
+                k.q.len()
+            ));
         }
         if self.gravity.iter().any(|g| !g.is_finite()) {
             return Err("gravity must be finite".into());
