@@ -33,7 +33,7 @@ use cassie_full::{
     Layout, Sim, body_id, body_inertial, body_name, com_and_jac, inertia_matrix, load_scene,
     map_state, refresh_subtree_mass, select_columns, set_body_inertial,
 };
-use cassie_generated::cassie::{BODIES, CONTACT_POINTS, JOINT_NAMES, LOOPS, NQ, NV, Tick};
+use cassie_generated::cassie::{BODIES, CONTACT_POINTS, JOINT_NAMES, JOINTS, LOOPS, NQ, NV, Tick};
 use cassie_states::{RedState, random_states, tick};
 use mujoco_rs::prelude::*;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
@@ -230,7 +230,8 @@ fn zero_all_passive(m: &mut MjModel) {
 }
 
 /// Check A's model: the reduced inertials in their MuJoCo bodies, every other body massless,
-/// the dampings the reduced model drops (achilles rod, foot crank) zeroed.
+/// the dampings the reduced model drops (achilles rod, foot crank) zeroed and each kept joint's
+/// damping the reduced model's own (the foot's includes the crank's, reflected by the importer).
 fn reduced_inertial_model(base: &MjModel, layout: &Layout) -> MjModel {
     let mut m = base.clone();
     zero_all_masses(&mut m);
@@ -250,8 +251,21 @@ fn reduced_inertial_model(base: &MjModel, layout: &Layout) -> MjModel {
             m.dof_damping_mut()[d] = 0.0;
         }
     }
+    for (j, joint) in JOINTS.iter().enumerate() {
+        m.dof_damping_mut()[layout.red_dof[6 + j]] = joint.damping;
+    }
     refresh_subtree_mass(&mut m);
     m
+}
+
+/// Damping the reduced model has beyond the MJCF joint's own, as a force at velocity `v`
+/// (reduced coordinates): the lumped foot cranks' damping reflected onto the foot joints.
+fn reflected_damping_force(base: &MjModel, layout: &Layout, v: &[f64; NV]) -> DVector<f64> {
+    let mut f = DVector::zeros(NV);
+    for (j, joint) in JOINTS.iter().enumerate() {
+        f[6 + j] = (joint.damping - base.dof_damping()[layout.red_dof[6 + j]]) * v[6 + j];
+    }
+    f
 }
 
 /// Only the moving merged bodies, on their own joints, with only their own dampings: what the
@@ -847,9 +861,11 @@ fn check_b_full_model_differs_only_by_the_lumped_bodies() {
         // motion projected on null(loop_jac) are N'(M vdot + h) = N'tau in both models. The
         // identity (same additivity, plus the dropped rod/crank dampings, which the moving-parts
         // model carries) is checked to 1e-9 relative; the raw difference, in 2-norm, is bounded
-        // per state by the two swapped parts' norms (triangle inequality). A priori: the dropped
-        // foot-crank damping, 1 N m s/rad times the crank rate (= the foot rate, the plantar
-        // linkage is a parallelogram, <= 2 rad/s here), <= 2 N m per leg; the moving parts'
+        // per state by the swapped parts' norms (triangle inequality). A priori: the foot-crank
+        // damping, 1 N m s/rad times the crank rate, is carried by the reduced foot joint at
+        // ratio^2 (the plantar linkage is nearly a parallelogram, ratio 1.005), so what remains
+        // is its variation with the pose, far below the 2 N m per leg of dropping it; the rod's
+        // damping (achilles) is still dropped, <= 1 N m per leg; the moving parts'
         // Coriolis terms m r w^2 <= 0.4 kg * 0.25 m * (4 rad/s)^2 = 1.6 N per leg; gravity on the
         // displaced com, 33.3 kg * 9.81 * 1.1e-3 m = 0.4 N m: ~8 N in all; asserted < 15 N.
         // Relative to ||N'(M vdot + h)||_2 >= the vertical base force ~ M g = 327 N: < 5e-2.
@@ -859,15 +875,20 @@ fn check_b_full_model_differs_only_by_the_lumped_bodies() {
         let ha = tt.transpose() * (&h_act + &m_act * &fs.tdot_v);
         let hr = tt.transpose() * (&h_rig + &m_rig * &fs.tdot_v);
         let scale = hb.amax();
+        // The reflected crank damping replaces (approximately) the moving crank's own damping,
+        // which `ha` carries: the identity adds it explicitly.
+        let hd = reflected_damping_force(&base, &layout, &s.v);
         rep.record(
-            "h identity |gen - (T'(h + M Tdot v) - moving + rigid)| / max",
-            (&gen_h - (&hb - &ha + &hr)).amax() / scale,
+            "h identity |gen - (T'(h + M Tdot v) - moving + rigid + reflected)| / max",
+            (&gen_h - (&hb - &ha + &hr + &hd)).amax() / scale,
             k,
             1e-9,
             "1",
         );
         let raw_h = (&nt * ((&gen_m * &vp + &gen_h) - (&mb * &vp + &hb))).norm();
-        let bound_h = (&nt * (&ma * &vp + &ha)).norm() + (&nt * (&mr * &vp + &hr)).norm();
+        let bound_h = (&nt * (&ma * &vp + &ha)).norm()
+            + (&nt * (&mr * &vp + &hr)).norm()
+            + (&nt * &hd).norm();
         let rel_h = raw_h / (&nt * (&mb * &vp + &hb)).norm();
         // For the report: the dropped dampings' share.
         let damping =

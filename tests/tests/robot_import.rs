@@ -32,6 +32,30 @@ fn committed_robot_spec_is_what_the_importer_writes() {
             d.length
         );
     }
+    // The foot cranks' damping (1 N m s/rad each) is reflected onto the feet: the plantar
+    // linkage is close to a parallelogram, so the velocity ratio is close to 1 and the foot's
+    // damping close to 1 + 1.
+    for side in ["left", "right"] {
+        let foot = spec
+            .body
+            .iter()
+            .filter_map(|b| b.joint.as_ref())
+            .find(|j| j.name == format!("{side}-foot"))
+            .expect("foot joint");
+        let ratio_sq = foot.damping - 1.0;
+        assert!(
+            (0.98..1.04).contains(&ratio_sq),
+            "{side}: damping {}",
+            foot.damping
+        );
+        assert!(
+            foot.notes
+                .iter()
+                .any(|n| n.contains(&format!("{side}-foot-crank"))),
+            "{:?}",
+            foot.notes
+        );
+    }
 }
 
 /// Writes a recipe (and optionally an MJCF) into a scratch workspace and imports it.
@@ -121,4 +145,20 @@ fn malformed_mjcf_gets_a_location() {
     let nan = "<mujoco>\n <worldbody>\n  <body name=\"p\" pos=\"0 nan 0\">\n   <inertial mass=\"1\" diaginertia=\"1 1 1\"/>\n   <freejoint/>\n  </body>\n </worldbody>\n</mujoco>\n";
     let e = import_variant("nan", |r| r.to_string(), Some(nan));
     assert!(e.to_string().contains("not a finite number"), "{e}");
+}
+
+#[test]
+fn reflected_damping_needs_a_lumped_crank_and_its_rod() {
+    let e = import_variant(
+        "reflect_kept",
+        |r| r.replace("joint = \"left-foot-crank\"", "joint = \"left-knee\""),
+        None,
+    );
+    assert!(e.to_string().contains("`left-knee` must be lumped"), "{e}");
+    let e = import_variant(
+        "reflect_via",
+        |r| r.replace("via = \"left-plantar-rod\"", "via = \"left-achilles-rod\""),
+        None,
+    );
+    assert!(e.to_string().contains("must be a rod on"), "{e}");
 }

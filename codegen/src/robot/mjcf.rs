@@ -44,6 +44,24 @@ pub struct ImportRecipe {
     pub drop_equalities: Vec<String>,
     #[serde(default)]
     pub point: Vec<Point>,
+    #[serde(default)]
+    pub reflect_damping: Vec<ReflectDamping>,
+}
+
+/// A lumped hinge's damping carried over to the kept hinge that drives it through a loop: the
+/// lumped body no longer moves in the reduced model, but its damping torque `d * rate` still
+/// acts, at `rate = ratio * rate(onto)`, so the kept joint gets `d * ratio^2` (same power). The
+/// ratio is the loop's velocity ratio at the lumping pose, from the rod's geometry.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReflectDamping {
+    /// The lumped hinge whose damping is reflected (e.g. a foot crank).
+    pub joint: String,
+    /// The kept hinge that drives it (e.g. the foot).
+    pub onto: String,
+    /// body1 of the dropped `connect` equality closing the loop: a rod hinged on `joint`'s body,
+    /// its far end (the anchor) on `onto`'s body.
+    pub via: String,
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -890,6 +908,7 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
                 armature: j.armature,
                 stiffness: j.stiffness,
                 springref: j.springref,
+                notes: Vec::new(),
             };
             (f.pos, f.rot, Some(joint), model.bodies[parent].name.clone())
         };
@@ -943,6 +962,24 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
             merged,
             joint,
         });
+    }
+
+    for r in &recipe.reflect_damping {
+        let (d, ratio) = reflected_damping(model, &world, &fate, r)?;
+        let joint = spec_bodies
+            .iter_mut()
+            .filter_map(|b| b.joint.as_mut())
+            .find(|j| j.name == r.onto)
+            .ok_or_else(|| format!("reflect_damping: `{}` is not a kept joint", r.onto))?;
+        joint.damping += d * ratio * ratio;
+        joint.notes.push(format!(
+            "damping includes {:.6} N m s/rad: lumped `{}` (damping {d}) reflected through `{}` \
+             with velocity ratio {ratio:.6} at `{}`",
+            d * ratio * ratio,
+            r.joint,
+            r.via,
+            recipe.keyframe
+        ));
     }
 
     // Loops: every connect becomes a distance loop or is dropped on purpose.
@@ -1050,6 +1087,72 @@ fn reduce(model: &MjModel, recipe: &ImportRecipe, sha: &str) -> Result<RobotSpec
             q: key_q,
         }),
     })
+}
+
+/// The damping of `r.joint` and the velocity ratio `rate(joint) / rate(onto)` of the loop
+/// closed by `r.via` at the lumping pose `world`. Both hinges must hang from the same body (so
+/// their rates are relative to it); the rod's length is constant, so its end and pivot velocities
+/// agree along it: `u . (w_onto x (E - O_onto)) = u . (w_joint x (P - O_joint))`.
+fn reflected_damping(
+    model: &MjModel,
+    world: &[Frame],
+    fate: &[Fate],
+    r: &ReflectDamping,
+) -> Result<(f64, f64), String> {
+    let err = |m: String| format!("reflect_damping `{}` -> `{}`: {m}", r.joint, r.onto);
+    let hinge_body = |name: &str| {
+        model
+            .bodies
+            .iter()
+            .position(|b| {
+                b.joint
+                    .as_ref()
+                    .is_some_and(|j| j.name == name && j.kind == JointKind::Hinge)
+            })
+            .ok_or_else(|| err(format!("`{name}` is not a hinge of the model")))
+    };
+    let bc = hinge_body(&r.joint)?;
+    let bf = hinge_body(&r.onto)?;
+    if fate[bc] != Fate::Lumped {
+        return Err(err(format!("`{}` must be lumped", r.joint)));
+    }
+    if model.bodies[bc].parent != model.bodies[bf].parent {
+        return Err(err("both hinges must hang from the same body".into()));
+    }
+    let c = model
+        .connects
+        .iter()
+        .find(|c| c.body1 == r.via)
+        .ok_or_else(|| err(format!("no connect equality has body1 `{}`", r.via)))?;
+    let br = model
+        .index(&r.via)
+        .ok_or_else(|| err(format!("`{}` is not a body", r.via)))?;
+    if model.bodies[br].parent != Some(bc) || c.body2 != model.bodies[bf].name {
+        return Err(err(format!(
+            "`{}` must be a rod on `{}`'s body whose connect ends on `{}`'s body",
+            r.via, r.joint, r.onto
+        )));
+    }
+    let rod_joint = model.bodies[br]
+        .joint
+        .as_ref()
+        .ok_or_else(|| err(format!("rod `{}` has no joint", r.via)))?;
+    let (jc, jf) = (
+        model.bodies[bc].joint.as_ref().expect("found as a hinge"),
+        model.bodies[bf].joint.as_ref().expect("found as a hinge"),
+    );
+    let pivot = world[br].apply(&rod_joint.pos);
+    let end = world[br].apply(&c.anchor);
+    let u = (end - pivot).normalize();
+    let (oc, ac) = (world[bc].apply(&jc.pos), world[bc].rot * jc.axis);
+    let (of, af) = (world[bf].apply(&jf.pos), world[bf].rot * jf.axis);
+    let den = u.dot(&ac.cross(&(pivot - oc)));
+    if den.abs() < 1e-9 {
+        return Err(err(
+            "the rod is aligned with the crank (singular loop)".into()
+        ));
+    }
+    Ok((jc.damping, u.dot(&af.cross(&(end - of))) / den))
 }
 
 /// Total mass, centre of mass and inertia about it (parallel-axis theorem).

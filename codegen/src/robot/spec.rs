@@ -85,6 +85,9 @@ pub struct Joint {
     pub armature: f64,
     pub stiffness: f64,
     pub springref: f64,
+    /// Provenance of values that are not the MJCF joint's own (e.g. reflected damping).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub notes: Vec<String>,
 }
 
 /// A named point fixed in a body (contact points).
