@@ -200,6 +200,7 @@ pub fn run_with(sc: &Scenario, planner: &mut Planner, mut progress: impl FnMut(f
         switches: planner.switches.clone(),
         solves: planner.solves.clone(),
         steps_taken,
+        touchdowns: None,
         robot_image: None,
     }
 }

@@ -136,9 +136,14 @@ pub struct Planner {
     theta_lb: f64,
     switch_hold: usize,
     allow_stepping: bool,
+    allow_return_to_stand: bool,
     return_hold: usize,
     /// Position to hold (start CoM, for `Command::Hold`).
     hold_point: [f64; 2],
+    /// The standing MPC's CoP box half-size for the starting stance (spec or override) and that
+    /// stance's lateral foot separation: the box shrinks with a narrower support.
+    stand_u_off: [f64; 2],
+    start_width_m: f64,
     pub mode: Mode,
     /// Stance foot while stepping.
     pub stance: Side,
@@ -207,6 +212,7 @@ impl Planner {
             errors.dedup_by(|a, b| a.message == b.message);
             return Err(PlannerError::Overrides(LocatedErrors { errors }));
         }
+        let stand_u_off = stand.input.u_off;
         let mode = match sc.start_mode {
             StartMode::Stand => Mode::Stand,
             StartMode::Step => Mode::Step,
@@ -221,8 +227,11 @@ impl Planner {
             theta_lb: sc.theta_lb,
             switch_hold: sc.switch_hold_solves,
             allow_stepping: sc.allow_stepping,
+            allow_return_to_stand: sc.allow_return_to_stand,
             return_hold: sc.return_hold_solves,
             hold_point: com0,
+            stand_u_off,
+            start_width_m: (feet[0][1] - feet[1][1]).abs(),
             mode,
             stance: Side::Left,
             feet,
@@ -407,9 +416,34 @@ impl Planner {
         }
     }
 
+    /// The standing CoP box for a support whose feet are `width_m` apart laterally. Paper
+    /// Sec. III-C.3: `u_off + theta_ub` matches the contact region of the standing stance; a
+    /// narrower support (feet left close together by stepping) has a proportionally narrower
+    /// region, so the lateral half-size scales with the separation (never above the spec's).
+    /// Without this the box promised CoPs up to 6 cm outside the real feet after a step-in-place
+    /// phase, and the full robot could not realise them.
+    pub fn stand_cop_box(&self, width_m: f64) -> [f64; 2] {
+        let scale = if self.start_width_m > 1e-6 {
+            (width_m / self.start_width_m).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        [self.stand_u_off[0], self.stand_u_off[1] * scale]
+    }
+
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4]) -> bool {
         self.fill_common(Which::Stand, t_s, x0);
         self.stand.input.foot = self.monitor_centre();
+        let width = match self.mode {
+            Mode::Step => {
+                let swing = self
+                    .next_foothold
+                    .unwrap_or(self.feet[self.stance.other().index()]);
+                (self.feet[self.stance.index()][1] - swing[1]).abs()
+            }
+            Mode::Stand => (self.feet[0][1] - self.feet[1][1]).abs(),
+        };
+        self.stand.input.u_off = self.stand_cop_box(width);
         let res = self.stand.solve();
         self.record(t_s, Which::Stand, &res)
     }
@@ -495,7 +529,10 @@ impl Planner {
                 }
                 // Standing resumes only at a touchdown (both feet down), judged by the monitor
                 // solved on exactly that support.
-                if self.just_touched_down && self.below_count >= self.return_hold {
+                if self.allow_return_to_stand
+                    && self.just_touched_down
+                    && self.below_count >= self.return_hold
+                {
                     self.switches.push(Switch {
                         t_s,
                         from: Mode::Step,
@@ -552,13 +589,39 @@ impl Planner {
 
     /// Advances the step clock by `dt_s`; at a touchdown places the swing foot at the planned
     /// foothold and swaps stance (or returns to standing if that was pending). Returns the
-    /// touchdown, if one happened.
+    /// touchdown, if one happened. Time-based: the step ends exactly at the step period (the
+    /// reduced-order plant, whose foot lands where and when it is placed).
     pub fn advance_clock(&mut self, dt_s: f64) -> Option<(Side, [f64; 2])> {
         if self.mode != Mode::Step {
             return None;
         }
         self.t_in_step += dt_s;
         if self.t_in_step + 1e-9 < self.step_period_s() {
+            return None;
+        }
+        self.touchdown()
+    }
+
+    /// Advances the step clock by `dt_s` without ending the step: the clock stops at the end of
+    /// the step period ([`Planner::step_overdue`]) and the caller reports the touchdown with
+    /// [`Planner::touchdown`] when the foot is detected on the ground (the full robot, whose
+    /// swing foot may land early or late).
+    pub fn advance_clock_until_touchdown(&mut self, dt_s: f64) {
+        if self.mode == Mode::Step {
+            self.t_in_step = (self.t_in_step + dt_s).min(self.step_period_s());
+        }
+    }
+
+    /// The step clock has reached the step period and the swing foot has not been reported down.
+    pub fn step_overdue(&self) -> bool {
+        self.mode == Mode::Step && self.t_in_step + 1e-9 >= self.step_period_s()
+    }
+
+    /// Ends the current step now: the swing foot becomes the stance foot (at the planned
+    /// foothold; the caller overwrites `feet` with where it actually landed) and the clock
+    /// restarts. None when not stepping.
+    pub fn touchdown(&mut self) -> Option<(Side, [f64; 2])> {
+        if self.mode != Mode::Step {
             return None;
         }
         self.t_in_step = 0.0;

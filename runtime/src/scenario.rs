@@ -94,6 +94,7 @@ struct RawPlanner {
     switch_hold_solves: Option<Spanned<i64>>,
     return_hold_solves: Option<Spanned<i64>>,
     stepping: Option<Spanned<bool>>,
+    return_to_stand: Option<Spanned<bool>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -271,6 +272,9 @@ pub struct Scenario {
     /// `[planner] stepping = false`: stance only (the monitor still reports rho_input, but the
     /// planner never switches to stepping), as in the paper's stance-avoidance hardware runs.
     pub allow_stepping: bool,
+    /// `[planner] return_to_stand = false`: once stepping, keep stepping (the user's "step in
+    /// place" command; the monitor still reports rho_input).
+    pub allow_return_to_stand: bool,
     /// `[mujoco]` options (defaults when absent; only used by backend `mujoco`).
     pub mujoco: MujocoOptions,
     /// Kept to locate errors found after parsing.
@@ -577,10 +581,14 @@ impl V<'_> {
         let mut switch_hold_solves = 1;
         let mut return_hold_solves = 1;
         let mut allow_stepping = true;
+        let mut allow_return_to_stand = true;
         if let Some(p) = &raw.planner {
             let p = p.get_ref();
             if let Some(st) = &p.stepping {
                 allow_stepping = *st.get_ref();
+            }
+            if let Some(r) = &p.return_to_stand {
+                allow_return_to_stand = *r.get_ref();
             }
             if let Some(l) = &p.linearization {
                 linearization = match l.get_ref().as_str() {
@@ -658,6 +666,7 @@ impl V<'_> {
             switch_hold_solves,
             return_hold_solves,
             allow_stepping,
+            allow_return_to_stand,
             mujoco,
             source: self.src.clone(),
         }

@@ -39,8 +39,21 @@ pub struct RunResult {
     pub switches: Vec<Switch>,
     pub solves: Vec<SolveRecord>,
     pub steps_taken: usize,
+    /// Backend `mujoco`: how the swing feet came down (None on the reduced model, whose feet
+    /// land when and where placed).
+    pub touchdowns: Option<TouchdownCounts>,
     /// Backend `mujoco` with a snapshot requested: the image written, or why not.
     pub robot_image: Option<Result<std::path::PathBuf, String>>,
+}
+
+/// Touchdowns on the full robot, by when the swing foot was detected on the ground relative to
+/// the end of the step period: before it (then double support until the step ends), after it
+/// (single support extended), or not within the allowed delay (the step ended anyway).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct TouchdownCounts {
+    pub early: usize,
+    pub late: usize,
+    pub undetected: usize,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -149,6 +162,7 @@ pub struct WholeBodySummary {
     pub osc_failures: usize,
     /// Why the run ended early, if it did (fall detector).
     pub fall: Option<String>,
+    pub touchdowns: TouchdownCounts,
 }
 
 /// Start transient excluded from the whole-body tracking statistics.
@@ -216,6 +230,7 @@ fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
             .filter(|(_, w)| w.osc_status == crate::log::OscStatus::Failed)
             .count(),
         fall,
+        touchdowns: r.touchdowns.unwrap_or_default(),
     })
 }
 

@@ -104,6 +104,7 @@ impl SwingTrajectory {
 
     /// Reference at `t` (clamped to the phase).
     pub fn at(&self, t: f64) -> PointRef {
+        let t_raw = t;
         let t = t.clamp(self.t0, self.t1);
         let d = self.t1 - self.seg_t0;
         let s = ((t - self.seg_t0) / d).clamp(0.0, 1.0);
@@ -121,6 +122,14 @@ impl SwingTrajectory {
         // z over the whole phase: bell 16 h u^2 (1-u)^2 plus -vT u^3 (u - 1), whose slope at
         // u = 1 is the touchdown speed and which is zero at both ends.
         let dz = self.t1 - self.t0;
+        if t_raw > self.t1 {
+            // Late: the foot has not landed at the scheduled time. It keeps descending at the
+            // touchdown speed (below the lift-off height if it must) until contact is detected.
+            r.p[2] = self.z0 - self.touchdown_mps * (t_raw - self.t1);
+            r.v[2] = -self.touchdown_mps;
+            r.a[2] = 0.0;
+            return r;
+        }
         let u = ((t - self.t0) / dz).clamp(0.0, 1.0);
         let (h, w) = (self.apex_m, self.touchdown_mps * dz);
         let z = 16.0 * h * u * u * (1.0 - u) * (1.0 - u) - w * u * u * u * (u - 1.0);
@@ -180,5 +189,10 @@ mod tests {
         assert!((end.p[2] - 0.02).abs() < 1e-12);
         assert!((end.v[2] + 0.1).abs() < 1e-9, "touchdown vz {}", end.v[2]);
         assert!(end.v[0].abs() < 1e-9 && end.v[1].abs() < 1e-9);
+        // Late: x/y hold the target, z keeps descending at the touchdown speed.
+        let late = s.at(1.45);
+        assert!((late.p[0] - 0.35).abs() < 1e-12 && late.v[0].abs() < 1e-9);
+        assert!((late.p[2] - (0.02 - 0.1 * 0.05)).abs() < 1e-12);
+        assert!((late.v[2] + 0.1).abs() < 1e-12 && late.a[2] == 0.0);
     }
 }

@@ -11,10 +11,15 @@
 //! `w^2 (p - u)` as feed-forward, so the OSC realises the planned CoP. A `[mujoco.sway]`
 //! replaces the MPC with a sinusoidal CoM reference (with its exact acceleration).
 //!
-//! Stepping (issue 6): the contact schedule follows the planner's step clock (time-based). The
-//! swing foot's toe and heel track a [`SwingTrajectory`] to the step MPC's foothold, refit at
-//! every MPC update; at the scheduled touchdown the foot's measured position becomes the new
-//! stance foot, the OSC ramps its force limit in, and the MPC replans at once.
+//! Stepping (issue 6): the step clock is the planner's (0.4 s steps); the swing foot's toe and
+//! heel track a [`SwingTrajectory`] to the step MPC's foothold, refit at every MPC update. The
+//! swing ends on contact, the step on the clock: a swing foot detected on the ground (kinematic
+//! test, [`swing_foot_down`]) before the period ends joins the support at once, and the robot is
+//! in double support until the clock ends the step; one still in the air at the end keeps
+//! descending and single support is extended until it is detected (or [`MAX_LATE_TOUCHDOWN_S`]
+//! passes). At the step's end the foot's measured position becomes the new stance foot and the
+//! MPC replans at once. In single support the CoM is tracked along x only: the line-contact
+//! foot can move the CoP along itself (toe to heel) but not across.
 
 use crate::estimator::{Estimator, pelvis_pose};
 use crate::log::{Foothold, Mode, ObstacleInfo, RunLog, Side, TickRecord, WholeBodyRecord};
@@ -23,7 +28,7 @@ use crate::obstacles;
 use crate::osc::{OscController, OscError, OscReference};
 use crate::planner::{Planner, PlannerError};
 use crate::scenario::{Scenario, StateSource, Sway};
-use crate::summary::{Event, EventKind, RunResult};
+use crate::summary::{Event, EventKind, RunResult, TouchdownCounts};
 use crate::swing::SwingTrajectory;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::COM_WEIGHT;
@@ -39,8 +44,14 @@ pub const HEIGHT_RAMP_S: f64 = 1.0;
 /// for this long (s): at the scheduled touchdown the foot may still be landing or bouncing, and
 /// anchoring a moving foot corrupts the pelvis velocity (the IMU bridges the gap).
 pub const ESTIMATOR_SETTLE_S: f64 = 0.03;
-/// CoM x/y task weight in single support (see the reference construction).
-pub const SINGLE_SUPPORT_COM_WEIGHT: f64 = 0.0;
+/// Touchdown detection: the swing foot counts as down within this height of the stance foot.
+pub const CONTACT_HEIGHT_M: f64 = 0.003;
+/// A touchdown is not detected before this fraction of the step period (lift-off transients).
+pub const TOUCHDOWN_EARLIEST_PHASE: f64 = 0.6;
+/// A step overdue by this long ends without a detected contact (the planner must go on).
+pub const MAX_LATE_TOUCHDOWN_S: f64 = 0.1;
+/// CoM x/y task weights in single support (see the reference construction).
+pub const SINGLE_SUPPORT_COM_WEIGHT: [f64; 2] = [COM_WEIGHT[0], 0.0];
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 
@@ -77,6 +88,23 @@ fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
 
 fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|i| a[i] - b[i])
+}
+
+/// Kinematic touchdown detection on flat ground: the swing foot's lower point (toe or heel) is
+/// within [`CONTACT_HEIGHT_M`] of the stance foot's lower point and not rising. Relative heights
+/// come from the leg kinematics and the pelvis orientation only, so the test holds on the
+/// estimate as on the true state (the estimator's absolute height may drift).
+fn swing_foot_down(t: &Tick, v: &[f64; NV], swing: usize) -> bool {
+    let low = |k: usize| {
+        let p = foot_points(t, k);
+        p[0][2].min(p[1][2])
+    };
+    let rows = [3 * 2 * swing + 2, 3 * (2 * swing + 1) + 2];
+    let vz = rows
+        .iter()
+        .map(|&r| dot(&t.contact_jac[r * NV..(r + 1) * NV], v))
+        .fold(f64::INFINITY, f64::min);
+    low(swing) - low(1 - swing) < CONTACT_HEIGHT_M && vz <= 0.05
 }
 
 /// The CoM reference of a `[mujoco.sway]` about `com0` at `t_s`: position, velocity and
@@ -182,6 +210,11 @@ pub fn run(
     // Last touchdown time per foot: the estimator trusts a new stance foot only once the impact
     // has settled.
     let mut touched_down_at = [f64::NEG_INFINITY; 2];
+    // When the step clock reached the step period with the swing foot still in the air.
+    let mut overdue_since: Option<f64> = None;
+    // The swing foot detected on the ground before the step period ended (double support).
+    let mut landed_early: Option<Side> = None;
+    let mut touchdowns = TouchdownCounts::default();
 
     for tick in 0..n_ticks {
         let t_s = tick as f64 * CONTROL_DT_S;
@@ -198,13 +231,66 @@ pub fn run(
         t_ctrl.evaluate(q, v);
         let (com_c, comv_c) = com_state(&t_ctrl, v);
 
+        // Touchdown (contact-driven swing, clock-driven step): a swing foot detected on the
+        // ground before the step period ends joins the support at once (double support until
+        // the clock ends the step); one still in the air at the end keeps descending (single
+        // support is extended) until detected or MAX_LATE_TOUCHDOWN_S. The step ends where the
+        // foot landed, not where it was planned.
+        let mut end_step = false;
+        if let Some((side, _, _)) = &swing {
+            let phase = planner.t_in_step / planner.step_period_s();
+            let down =
+                phase >= TOUCHDOWN_EARLIEST_PHASE && swing_foot_down(&t_ctrl, v, side.index());
+            let overdue_s = overdue_since.map_or(0.0, |t0| t_s - t0);
+            if down && overdue_since.is_none() {
+                landed_early = Some(*side);
+                touchdowns.early += 1;
+                touched_down_at[side.index()] = t_s;
+                swing = None;
+            } else if down || overdue_s > MAX_LATE_TOUCHDOWN_S {
+                if down {
+                    touchdowns.late += 1;
+                } else {
+                    touchdowns.undetected += 1;
+                }
+                touched_down_at[side.index()] = t_s;
+                end_step = true;
+            }
+        } else if landed_early.is_some() && planner.step_overdue() {
+            end_step = true;
+        }
+        if end_step && let Some((side, _planned)) = planner.touchdown() {
+            let pts = foot_points(&t_ctrl, side.index());
+            let landed = mid(pts[0], pts[1]);
+            planner.feet[side.index()] = [landed[0], landed[1]];
+            footholds.push(Foothold {
+                t_s,
+                side,
+                pos_in_world: [landed[0], landed[1]],
+            });
+            steps_taken += 1;
+            swing = None;
+            landed_early = None;
+            replan = true;
+            overdue_since = None;
+        }
+        if planner.step_overdue() && landed_early.is_none() {
+            overdue_since.get_or_insert(t_s);
+        }
+
         // Reference: sway, or the standing MPC's CoP through the LIPM.
         let mut solve_time_us = None;
         let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(sw) = &sc.mujoco.sway {
             let (p, vel, acc) = sway_reference(sw, com0, t_s);
             (p, vel, acc, [f64::NAN; 2])
         } else {
-            if tick % MPC_EVERY_TICKS == 0 || segment.is_none() || replan {
+            // The MPC pauses between a detected or overdue touchdown and the end of the step:
+            // its decision for this step (the foothold) is already executed or being executed,
+            // and replanning it would move a foot that is down (measured: replanning during
+            // the double support cost 10-20 % of the walking speed). The current segment, under
+            // the stance foot, continues; the next MPC tick starts the next step.
+            let paused = overdue_since.is_some() || landed_early.is_some();
+            if (tick % MPC_EVERY_TICKS == 0 && !paused) || segment.is_none() || replan {
                 replan = false;
                 let o = planner.mpc_tick(t_s, [com_c[0], comv_c[0], com_c[1], comv_c[1]]);
                 let new = &planner.solves[n_solves_seen..];
@@ -213,7 +299,7 @@ pub fn run(
                 mode = o.mode;
                 rho = o.rho_input_m;
                 segment = Some((t_s, [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]], o.cop));
-                if mode == Mode::Step {
+                if mode == Mode::Step && landed_early.is_none() {
                     let side = planner.stance.other();
                     let target = planner.next_foothold;
                     match &mut swing {
@@ -240,8 +326,9 @@ pub fn run(
                             swing = Some((side, traj, off));
                         }
                     }
-                } else {
+                } else if mode != Mode::Step {
                     swing = None;
+                    landed_early = None;
                 }
             }
             let (ts, x0, u) = segment.unwrap_or((t_s, [[com_c[0], 0.0], [com_c[1], 0.0]], com0));
@@ -298,7 +385,7 @@ pub fn run(
             com_weight: if stance == [true, true] {
                 [COM_WEIGHT[0], COM_WEIGHT[1]]
             } else {
-                [SINGLE_SUPPORT_COM_WEIGHT; 2]
+                SINGLE_SUPPORT_COM_WEIGHT
             },
         };
         let out = osc.tick(t_s, q, v, &reference);
@@ -380,26 +467,7 @@ pub fn run(
         });
 
         sim.step_ms(&out.tau);
-        if let Some((side, _planned)) = planner.advance_clock(CONTROL_DT_S) {
-            // Touchdown (time-based): the foot is where it landed, not where it was planned.
-            let (qn, vn) = match sc.mujoco.state {
-                StateSource::Estimated => estimator.state(),
-                StateSource::GroundTruth => sim.ground_truth(),
-            };
-            t_ctrl.evaluate(&qn, &vn);
-            let pts = foot_points(&t_ctrl, side.index());
-            let landed = mid(pts[0], pts[1]);
-            planner.feet[side.index()] = [landed[0], landed[1]];
-            footholds.push(Foothold {
-                t_s: t_s + CONTROL_DT_S,
-                side,
-                pos_in_world: [landed[0], landed[1]],
-            });
-            steps_taken += 1;
-            touched_down_at[side.index()] = t_s + CONTROL_DT_S;
-            swing = None;
-            replan = true;
-        }
+        planner.advance_clock_until_touchdown(CONTROL_DT_S);
         if let Some((at, path)) = snapshot
             && robot_image.is_none()
             && t_s + CONTROL_DT_S >= at.min(sc.duration_s - CONTROL_DT_S)
@@ -448,6 +516,7 @@ pub fn run(
         switches: planner.switches.clone(),
         solves: planner.solves.clone(),
         steps_taken,
+        touchdowns: Some(touchdowns),
         robot_image,
     })
 }
