@@ -1,22 +1,28 @@
-//! Issue 5 results on the full MuJoCo Cassie: each scenario under `specs/scenarios/mujoco/` is
+//! Issue 5 and 6 results on the full MuJoCo Cassie: each scenario under `specs/scenarios/mujoco/` is
 //! run through `runtime::simulate` exactly as `cassie-avoid run` runs it, and its outcome and
 //! whole-body statistics are asserted. MuJoCo runs for real (a missing library fails to link).
 
+use runtime::log::Mode;
 use runtime::scenario::Scenario;
-use runtime::summary::{Outcome, Summary, WholeBodySummary};
+use runtime::summary::{Outcome, RunResult, Summary, WholeBodySummary};
 use std::path::Path;
 
 fn run(name: &str) -> Summary {
+    run_full(name).1
+}
+
+fn run_full(name: &str) -> (RunResult, Summary) {
     let path = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../specs/scenarios/mujoco")
         .join(format!("{name}.toml"));
     let sc = Scenario::load(&path).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
-    let (_, summary) = runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let (result, summary) =
+        runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
     println!(
         "{name}: {}",
         serde_json::to_string_pretty(&summary).unwrap_or_default()
     );
-    summary
+    (result, summary)
 }
 
 fn whole_body(s: &Summary) -> &WholeBodySummary {
@@ -101,16 +107,120 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
     );
 }
 
-/// Issue 6, partial: stepping in place on the true state for 20 s (time-based schedule,
-/// swing trajectories to the step MPC's footholds, force-ramped contact switching). On the
-/// estimated state it still falls (see `specs/scenarios/mujoco/step_in_place.toml`).
+/// Issue 6 (paper Results 1-3) on the full robot. These run on the simulator's true state: on
+/// the estimated state stepping still falls within a few steps (`step_in_place.toml`).
+
+/// Largest horizontal distance of the CoM from where it started.
+fn max_wander_m(r: &RunResult) -> f64 {
+    let c0 = r.log.records[0].com_in_world;
+    r.log
+        .records
+        .iter()
+        .map(|x| (x.com_in_world[0] - c0[0]).hypot(x.com_in_world[1] - c0[1]))
+        .fold(0.0, f64::max)
+}
+
 #[test]
 fn steps_in_place_for_20_s_on_the_true_state() {
-    let s = run("step_in_place_ground_truth");
+    let (r, s) = run_full("step_in_place_ground_truth");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 19.99, "ended at {} s", s.simulated_s);
-    // 0.4 s steps: 50 touchdowns in 20 s.
+    // 0.4 s steps: 50 step ends in 20 s (the first starts at t = 0).
     assert!(s.steps_taken >= 49, "{} steps", s.steps_taken);
+    assert!(s.mode_switches.is_empty(), "{:?}", s.mode_switches);
+    // Held in place: measured 0.30 m (the first step from rest moves the CoM sideways to the
+    // new stance foot); bound 0.5 m, half the 1.4 m of the time-based schedule it replaced.
+    let wander = max_wander_m(&r);
+    assert!(wander < 0.5, "CoM wandered {wander} m");
     assert!(wb.osc_failures < 20, "{} OSC failures", wb.osc_failures);
+    // Contact-driven swing: almost every foot lands by contact, none is forced down.
+    assert!(
+        wb.touchdowns.undetected <= 2,
+        "touchdowns {:?}",
+        wb.touchdowns
+    );
+}
+
+#[test]
+fn walks_forward_at_1_5_m_s_within_10_percent() {
+    let s = run("walk_forward");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
+    // Issue bound: mean velocity over the last 5 s within 10 % of the command (measured
+    // 1.48 m/s); and no drift sideways.
+    let vt = &s.velocity_tracking;
+    assert_eq!(vt.window_s, 5.0);
+    assert_eq!(vt.mean_command_mps, [1.5, 0.0]);
+    assert!(
+        (vt.mean_velocity_mps[0] - 1.5).abs() < 0.15,
+        "mean velocity {:?}",
+        vt.mean_velocity_mps
+    );
+    assert!(
+        vt.mean_velocity_mps[1].abs() < 0.15,
+        "{:?}",
+        vt.mean_velocity_mps
+    );
+}
+
+#[test]
+fn passes_beside_a_static_obstacle_at_1_m_s() {
+    let (r, s) = run_full("static_obstacle");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 9.99, "ended at {} s", s.simulated_s);
+    // Clear of the 0.3 m body (measured 0.39 m), beside it, not stopped in front of it.
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.2, "min clearance {clearance} m");
+    let last = r.log.records.last().expect("records");
+    assert!(
+        last.com_in_world[0] > 5.0,
+        "ended at {:?}",
+        last.com_in_world
+    );
+    let side = r
+        .log
+        .records
+        .iter()
+        .filter(|x| (x.com_in_world[0] - 3.0).abs() < 0.3)
+        .map(|x| (x.com_in_world[1] - 0.05).abs())
+        .fold(f64::INFINITY, f64::min);
+    assert!(side > 0.5, "passed {side} m beside the obstacle centre");
+    // Speed recovers after the obstacle: last 5 s within 10 % of 1 m/s (measured 0.99).
+    let v = s.velocity_tracking.mean_velocity_mps[0];
+    assert!((v - 1.0).abs() < 0.1, "mean velocity {v}");
+}
+
+#[test]
+fn steps_around_two_crossing_obstacles_and_back_to_the_target() {
+    let s = run("two_obstacles");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
+    let clearance = s.min_clearance_m.expect("obstacles were present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Back at the target (1.5, 0) once both have passed (measured within 0.25 m).
+    let d = (s.final_com_m[0] - 1.5).hypot(s.final_com_m[1]);
+    assert!(d < 0.35, "final CoM {:?}", s.final_com_m);
+}
+
+#[test]
+fn switches_to_stepping_to_avoid_and_back_to_standing() {
+    let s = run("mode_switch");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Stand -> step when rho_input crosses theta_ub (measured 4.0 s; reduced model 4.4 s), and
+    // the run ends standing after a step -> stand switch (measured 10.4 s; reduced 12.4 s).
+    let sw = &s.mode_switches;
+    assert!(sw.len() >= 2, "{sw:?}");
+    assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
+    assert!((3.0..6.0).contains(&sw[0].t_s), "{sw:?}");
+    let last = sw.last().expect("two switches");
+    assert_eq!((last.from, last.to), (Mode::Step, Mode::Stand), "{sw:?}");
+    assert!(s.max_rho_input > s.theta_ub);
 }

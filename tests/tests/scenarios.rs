@@ -101,6 +101,30 @@ fn static_obstacle_slows_passes_beside_and_recovers_speed() {
 }
 
 #[test]
+fn two_crossing_obstacles_are_avoided_and_the_target_reached() {
+    // Paper Result 2b: stepping toward a target (1.5, 0) while two obstacles cross the path from
+    // opposite sides.
+    let (recs, s) = run("two_obstacles.toml");
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "{s:#?}");
+    let clearance = s.min_clearance_m.expect("obstacles were present");
+    assert!(clearance > 0.1, "clearance {clearance}");
+    // Both obstacles came within their danger radius (0.9 m) of the CoM: each forced avoidance.
+    for k in 0..2 {
+        let closest = recs
+            .iter()
+            .filter_map(|r| {
+                let o = r.obstacles_in_world[k];
+                o[0].is_finite()
+                    .then(|| (o[0] - r.com_in_world[0]).hypot(o[1] - r.com_in_world[1]))
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(closest < 0.9, "obstacle {k} closest {closest} m");
+    }
+    let d = (s.final_com_m[0] - 1.5).hypot(s.final_com_m[1]);
+    assert!(d < 0.1, "final CoM {:?}", s.final_com_m);
+}
+
+#[test]
 fn walks_forward_at_1_5_mps() {
     // Paper Result 1: 1.5 m/s forward, no obstacle.
     let (_, s) = run("walk_forward.toml");
