@@ -38,7 +38,7 @@ usage: cargo xtask <command>
 commands:
   setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv
   test               setup, codegen --check, cargo fmt --check, the workspace tests
-  demo               setup, run the mode-switch and MuJoCo stance-avoidance scenarios, print their plots
+  demo               setup, run the mode switch (MuJoCo and reduced model) and MuJoCo stance avoidance, print their plots
   codegen [--check]  regenerate the committed code under generated/ (or check it is fresh)";
 
 fn main() -> ExitCode {
@@ -667,9 +667,15 @@ fn test(root: &Path) -> Result<(), Error> {
 fn demo(root: &Path) -> Result<(), Error> {
     setup(root)?;
     let out = root.join("out/demo");
-    // The reduced-model mode switch (paper Result 3), then stance avoidance on the full MuJoCo
-    // Cassie with the whole-body controller (issue 5), each into its own folder.
+    // The mode switch (paper Result 3) on the full MuJoCo Cassie with the whole-body controller,
+    // with a robot image while it steps; the same scenario on the reduced-order model; stance
+    // avoidance on MuJoCo. Each into its own folder.
     for (scenario, dir, extra) in [
+        (
+            "specs/scenarios/mujoco/mode_switch.toml",
+            "out/demo/mujoco_mode_switch",
+            &["--robot-image", "6.5"][..],
+        ),
         (
             "specs/scenarios/mode_switch.toml",
             "out/demo/mode_switch",
