@@ -154,6 +154,10 @@ pub struct Planner {
     below_count: usize,
     /// Set at a touchdown; the next MPC tick may return to standing.
     just_touched_down: bool,
+    /// Started in stepping mode and no stepping plan made yet: the first MPC tick chooses the
+    /// stance side, as a stand -> step switch does (e.g. walking sideways to +y must start on
+    /// the right foot, or the first step falls the wrong way).
+    choose_first_stance: bool,
     /// CoP applied until the next MPC tick.
     cop: [f64; 2],
     pub rho_input_m: f64,
@@ -239,6 +243,7 @@ impl Planner {
             above_count: 0,
             below_count: 0,
             just_touched_down: false,
+            choose_first_stance: mode == Mode::Step,
             cop: [
                 (feet[0][0] + feet[1][0]) / 2.0,
                 (feet[0][1] + feet[1][1]) / 2.0,
@@ -493,12 +498,7 @@ impl Planner {
                     self.above_count = 0;
                 }
                 if self.allow_stepping && self.above_count >= self.switch_hold {
-                    // Start stepping on the side whose stepping plan is cheaper.
-                    let best = [Side::Left, Side::Right]
-                        .into_iter()
-                        .filter_map(|s| self.solve_step(t_s, x0, s, 0).map(|(i, o)| (s, i, o)))
-                        .min_by(|a, b| a.2.total_cmp(&b.2));
-                    if let Some((side, i, _)) = best {
+                    if let Some((side, i)) = self.cheaper_first_step(t_s, x0) {
                         self.switches.push(Switch {
                             t_s,
                             from: Mode::Stand,
@@ -548,6 +548,13 @@ impl Planner {
                     return self.output();
                 }
                 self.just_touched_down = false;
+                if std::mem::take(&mut self.choose_first_stance)
+                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0)
+                {
+                    self.stance = side;
+                    self.adopt_step_plan(t_s, i);
+                    return self.output();
+                }
                 let phase = ((self.t_in_step / dt + 1e-6).floor() as usize).min(nr - 1);
                 match self.solve_step(t_s, x0, self.stance, phase) {
                     Some((i, _)) => self.adopt_step_plan(t_s, i),
@@ -556,6 +563,15 @@ impl Planner {
             }
         }
         self.output()
+    }
+
+    /// The stance side whose first stepping plan (phase 0) is cheaper, and that plan's solver.
+    fn cheaper_first_step(&mut self, t_s: f64, x0: [f64; 4]) -> Option<(Side, usize)> {
+        [Side::Left, Side::Right]
+            .into_iter()
+            .filter_map(|s| self.solve_step(t_s, x0, s, 0).map(|(i, o)| (s, i, o)))
+            .min_by(|a, b| a.2.total_cmp(&b.2))
+            .map(|(s, i, _)| (s, i))
     }
 
     fn adopt_step_plan(&mut self, t_s: f64, i: usize) {
