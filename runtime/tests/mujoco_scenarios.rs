@@ -144,7 +144,7 @@ fn steps_in_place_for_20_s_on_the_true_state() {
 
 #[test]
 fn walks_forward_at_1_5_m_s_within_10_percent() {
-    let s = run("walk_forward");
+    let (r, s) = run_full("walk_forward");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
@@ -163,6 +163,20 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
         "{:?}",
         vt.mean_velocity_mps
     );
+    // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
+    // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
+    // CoM moves up to ~5 mm between 200 Hz solves.
+    for x in r.log.records.iter().filter(|x| x.mode == Mode::Step) {
+        let d = [
+            (x.cop_in_world[0] - x.com_in_world[0]).abs(),
+            (x.cop_in_world[1] - x.com_in_world[1]).abs(),
+        ];
+        assert!(
+            d[0] <= 0.8 + 5e-3 && d[1] <= 0.3 + 5e-3,
+            "t {} s: |CoP - CoM| = {d:?}",
+            x.t_s
+        );
+    }
 }
 
 #[test]
