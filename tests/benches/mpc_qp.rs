@@ -18,7 +18,8 @@
 //! machines are noisy; the numbers go into notes, never into assertions. For development,
 //! `MPC_QP_ONLY=generated` times only the generated solver and `MPC_QP_GROUPS=stand,LIPM`
 //! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
-//! overrides the warm-start margin.
+//! overrides the warm-start margin, `MPC_QP_WARM_EQUILIBRATE=0` the Ruiz passes of a warm solve, and `MPC_QP_MODES=warm` (or `cold`) times one mode only (for
+//! profiling the generated solver under `valgrind --tool=callgrind`).
 
 #[path = "common/qp_metrics.rs"]
 mod qp_metrics;
@@ -50,6 +51,8 @@ struct Timing {
     primal: f64,
     gap: f64,
     iterations: Vec<u32>,
+    /// Generated solver, warm sequence: solves whose warm start was retried cold.
+    retried: usize,
 }
 
 impl Timing {
@@ -62,6 +65,7 @@ impl Timing {
             primal: 0.0,
             gap: 0.0,
             iterations: vec![],
+            retried: 0,
         }
     }
     fn median(&self) -> f64 {
@@ -86,6 +90,13 @@ fn time_generated(
     {
         settings.warm_start_margin = m;
     }
+    if let Some(k) = std::env::var("MPC_QP_WARM_EQUILIBRATE")
+        .ok()
+        .and_then(|k| k.parse().ok())
+    {
+        settings.equilibrate_warm_iter = k;
+    }
+
     let mut solver = IpmSolver::with_settings(s, tables, settings).expect("ipm setup");
     let mut t = Timing::new(if warm {
         "generated IPM, warm sequence"
@@ -100,6 +111,7 @@ fn time_generated(
             t.objective.push(info.objective);
             t.failures += usize::from(!info.status.is_usable());
             t.iterations.push(info.iterations);
+            t.retried += usize::from(warm && !solver.stats().warm_started);
             if pass == 0 {
                 let (p, g) = primal_and_gap(s, v, solver.x(), solver.z());
                 t.primal = t.primal.max(p);
@@ -260,9 +272,14 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
             rel
         );
         if t.name.starts_with("generated") {
+            let mean_iter =
+                t.iterations.iter().map(|&i| f64::from(i)).sum::<f64>() / t.us.len().max(1) as f64;
+            let p95_iter =
+                t.iterations[(t.iterations.len() * 95 / 100).min(t.iterations.len() - 1)];
             println!(
-                "  {:<34} primal residual {:.1e}, gap {:.1e} (worst)",
-                "", t.primal, t.gap
+                "  {:<34} primal residual {:.1e}, gap {:.1e} (worst); iter mean {mean_iter:.1}, \
+                 p95 {p95_iter}; {} cold (re)starts",
+                "", t.primal, t.gap, t.retried
             );
         }
     }
@@ -278,20 +295,28 @@ fn run_group(
     passes: usize,
 ) {
     let only_generated = std::env::var("MPC_QP_ONLY").is_ok_and(|v| v == "generated");
-    let mut cold = vec![time_generated(s, tables, qps, passes, false)];
-    let mut warm = vec![time_generated(s, tables, qps, passes, true)];
-    if !only_generated {
-        cold.push(time_clarabel(s, qps, passes));
-        for eps in [1e-5, 1e-6] {
-            cold.push(time_osqp(s, qps, passes, eps, false));
+    let modes = std::env::var("MPC_QP_MODES").unwrap_or_default();
+    let mode = |m: &str| modes.is_empty() || modes.split(',').any(|w| w == m);
+    if mode("cold") {
+        let mut cold = vec![time_generated(s, tables, qps, passes, false)];
+        if !only_generated {
+            cold.push(time_clarabel(s, qps, passes));
+            for eps in [1e-5, 1e-6] {
+                cold.push(time_osqp(s, qps, passes, eps, false));
+            }
         }
-        warm.push(time_clarabel(s, qps, passes));
-        for eps in [1e-5, 1e-6] {
-            warm.push(time_osqp(s, qps, passes, eps, true));
-        }
+        report(&format!("{group} [cold]"), s, qps.len(), &mut cold);
     }
-    report(&format!("{group} [cold]"), s, qps.len(), &mut cold);
-    report(&format!("{group} [warm sequence]"), s, qps.len(), &mut warm);
+    if mode("warm") {
+        let mut warm = vec![time_generated(s, tables, qps, passes, true)];
+        if !only_generated {
+            warm.push(time_clarabel(s, qps, passes));
+            for eps in [1e-5, 1e-6] {
+                warm.push(time_osqp(s, qps, passes, eps, true));
+            }
+        }
+        report(&format!("{group} [warm sequence]"), s, qps.len(), &mut warm);
+    }
 }
 
 fn selected(group: &str) -> bool {
@@ -303,25 +328,31 @@ fn main() {
     println!(
         "ratios: solver median / generated IPM median of the same mode; max|df|/|f| vs Clarabel"
     );
-    let sc = Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
-    let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
-    planner.record_qps();
-    let result = runtime::lipm::run_with(&sc, &mut planner, |_| {});
-    println!(
-        "mode_switch (lipm): {} ticks, {} MPC solves recorded",
-        result.log.records.len(),
-        result.solves.len()
-    );
-    for (mpc, qps) in planner.take_recorded() {
-        let s = &mpc.structure;
-        if !selected(s.name) {
-            continue;
+    // The closed loop that records the MPC QPs runs only when an MPC group is selected.
+    let mpc_names = std::iter::once(cassie_generated::mpc::STAND)
+        .chain(cassie_generated::mpc::step::INSTANCES.iter().copied())
+        .map(|m| m.structure.name);
+    if mpc_names.into_iter().any(selected) {
+        let sc = Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
+        planner.record_qps();
+        let result = runtime::lipm::run_with(&sc, &mut planner, |_| {});
+        println!(
+            "mode_switch (lipm): {} ticks, {} MPC solves recorded",
+            result.log.records.len(),
+            result.solves.len()
+        );
+        for (mpc, qps) in planner.take_recorded() {
+            let s = &mpc.structure;
+            if !selected(s.name) {
+                continue;
+            }
+            let stride = qps.len().div_ceil(MAX_QPS);
+            let qps: Vec<QpValues> = qps.into_iter().step_by(stride).collect();
+            let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
+            run_group(&format!("mode_switch {}", s.name), s, tables, &qps, 1);
         }
-        let stride = qps.len().div_ceil(MAX_QPS);
-        let qps: Vec<QpValues> = qps.into_iter().step_by(stride).collect();
-        let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
-        run_group(&format!("mode_switch {}", s.name), s, tables, &qps, 1);
     }
     let families = qp_family::load(&[qp_family::default_benchmark_dir(&root)])
         .unwrap_or_else(|e| panic!("{e}"));

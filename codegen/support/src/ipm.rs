@@ -18,6 +18,9 @@
 //! cost scaling, Clarabel's scheme); the criteria above are evaluated in the original scaling.
 //! Without it the embedding's `tau` collapses on the MPC QPs (weights up to 5000 make the
 //! objective ~1e3 against O(1) constraints) and iterations rise from ~13 to up to 25.
+//! A warm-started solve starts from the previous solve's scaling and makes one pass
+//! ([`IpmSettings::equilibrate_warm_iter`]) instead of five from scratch: the equilibration
+//! was a fifth of a warm solve's time.
 //!
 //! Every iteration factors one quasi-definite KKT matrix
 //! `K = [[P + eps I, A'], [A, -(H + eps I)]]`, `H = diag(s / z)` on inequality rows and 0 on
@@ -49,7 +52,13 @@
 //! # Per-iteration work
 //! One factorisation (the off-diagonal part of `K` is loaded into the factor once per solve,
 //! only the diagonal changes per iteration), one two-vector solve (the constant system and the
-//! affine direction share a pass over `L`) and one single solve (the corrector).
+//! affine direction share a pass over `L`) and one single solve (the corrector). The vector
+//! work around them is fused where that saves passes (each direction with its step length,
+//! the reduced right-hand side with its `s z` term, the new iterate written into the previous
+//! one's buffers, which are then swapped, so the fallback iterate costs no copy), and the
+//! reductions (dot products, infinity norms, the finiteness test of a solve) run in independent
+//! lanes: a single running sum or maximum is a chain of dependent floating-point operations,
+//! one latency (4 cycles) per entry, which was the bound of those loops.
 //!
 //! The solve allocates nothing: every buffer is sized in [`IpmSolver::new`].
 
@@ -242,6 +251,11 @@ pub struct IpmSettings {
     /// Clarabel makes 10; on the MPC and benchmark QPs 3 give the same iteration counts, and a
     /// pass costs about as much as half an iteration, so the default is 5.
     pub equilibrate_max_iter: u32,
+    /// Ruiz passes of a warm-started solve, which start from the previous solve's scaling
+    /// instead of from scratch (0: reuse it unchanged; at most `equilibrate_max_iter`, so
+    /// that 0 there switches equilibration off altogether). A cold retry of a failed warm start
+    /// equilibrates from scratch, so this changes the cost of a solve, never its outcome.
+    pub equilibrate_warm_iter: u32,
     pub equilibrate_min_scaling: f64,
     pub equilibrate_max_scaling: f64,
     /// Start from the previous solve's solution (pushed into the cone interior by
@@ -279,6 +293,7 @@ impl Default for IpmSettings {
             refine_abstol: 1e-12,
             refine_stop_ratio: 5.0,
             equilibrate_max_iter: 5,
+            equilibrate_warm_iter: 1,
             equilibrate_min_scaling: 1e-4,
             equilibrate_max_scaling: 1e4,
             warm_start: false,
@@ -456,18 +471,19 @@ impl Kkt {
 
     /// `[outx; outz][i] = src[iperm[i]]`; returns whether every entry is finite.
     fn gather(t: &KktTables, src: &[f64], outx: &mut [f64], outz: &mut [f64]) -> bool {
-        // The sum is finite exactly when every entry is (short of overflow).
-        let mut sum = 0.0;
+        // A flag rather than a running sum: a chain of dependent additions would cost an FP
+        // add latency per entry.
+        let mut bad = false;
         let (ix, iz) = t.iperm.split_at(t.n);
         for (o, &k) in outx.iter_mut().zip(ix) {
             *o = src[k];
-            sum += *o;
+            bad |= !o.is_finite();
         }
         for (o, &k) in outz.iter_mut().zip(iz) {
             *o = src[k];
-            sum += *o;
+            bad |= !o.is_finite();
         }
-        sum.is_finite()
+        !bad
     }
 
     /// Solves `K [x; z] = [bx; bz]` and `K [x'; z'] = [bx'; bz']` in one pass over the factor,
@@ -607,33 +623,80 @@ struct Residuals {
     dot_bz: f64,
     dot_sz: f64,
     dot_xpx: f64,
+    /// Infinity norms in the original scaling, computed with the residuals:
+    /// `|D x|`, `|E z|` (before the cost unscaling `1 / c`), `|E^-1 s|`, `|D^-1 rx|`,
+    /// `|E^-1 rz|`.
+    norm_x: f64,
+    norm_z: f64,
+    norm_s: f64,
+    norm_rx: f64,
+    norm_rz: f64,
+}
+
+/// `max(m, |x|)` for a running infinity norm: a NaN `x` is skipped, as by `f64::max`, without
+/// its NaN handling in the loop.
+#[inline(always)]
+fn max_abs(m: f64, x: f64) -> f64 {
+    let a = x.abs();
+    if a > m { a } else { m }
 }
 
 fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
-/// `|v .* w|_inf`
+/// `|v .* w|_inf`, in four independent lanes (a single running maximum is a chain of
+/// dependent operations, one latency per entry).
 fn scaled_norm(v: &[f64], w: &[f64]) -> f64 {
-    v.iter().zip(w).fold(0.0, |m, (x, y)| m.max((x * y).abs()))
+    let n = v.len().min(w.len());
+    let (v, w) = (&v[..n], &w[..n]);
+    let mut m = [0.0f64; 4];
+    let (cv, cw) = (v.chunks_exact(4), w.chunks_exact(4));
+    let mut tail = 0.0f64;
+    for (&x, &y) in cv.remainder().iter().zip(cw.remainder()) {
+        tail = max_abs(tail, x * y);
+    }
+    for (x, y) in cv.zip(cw) {
+        for k in 0..4 {
+            m[k] = max_abs(m[k], x[k] * y[k]);
+        }
+    }
+    m[0].max(m[1]).max(m[2].max(m[3])).max(tail)
 }
 
+/// `a'b`, in four independent partial sums (see [`scaled_norm`]).
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f64; 4];
+    let (ca, cb) = (a.chunks_exact(4), b.chunks_exact(4));
+    let mut tail = 0.0;
+    for (&x, &y) in ca.remainder().iter().zip(cb.remainder()) {
+        tail += x * y;
+    }
+    for (x, y) in ca.zip(cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    (acc[0] + acc[1]) + (acc[2] + acc[3]) + tail
 }
 
-/// `y = P x` with `P` symmetric, stored as its upper triangle.
+/// `y = P x` with `P` symmetric, stored as its upper triangle (rows ascending, so a column's
+/// diagonal entry is its last).
 fn sym_mul(s: &QpStructure, p: &[f64], x: &[f64], y: &mut [f64]) {
     y.fill(0.0);
     for c in 0..s.n {
         let xc = x[c];
+        let (lo, mut hi) = (s.p_colptr[c], s.p_colptr[c + 1]);
+        if hi > lo && s.p_rowval[hi - 1] == c {
+            hi -= 1;
+            y[c] += p[hi] * xc;
+        }
         let mut acc = 0.0;
-        let col = s.p_colptr[c]..s.p_colptr[c + 1];
-        for (&r, &v) in s.p_rowval[col.clone()].iter().zip(&p[col]) {
+        for (&r, &v) in s.p_rowval[lo..hi].iter().zip(&p[lo..hi]) {
             y[r] += v * xc;
-            if r != c {
-                acc += v * x[r];
-            }
+            acc += v * x[r];
         }
         y[c] += acc;
     }
@@ -672,9 +735,8 @@ pub struct IpmSolver {
     prev: Iterate,
     step: Iterate,
     res: Residuals,
+    /// `x` right-hand side of the corrector (the predictor's is `rx` itself).
     rhs_x: Vec<f64>,
-    rhs_z: Vec<f64>,
-    rhs_s: Vec<f64>,
     /// Solution of the constant system `K [x2; z2] = [-q; b]`.
     x2: Vec<f64>,
     z2: Vec<f64>,
@@ -758,10 +820,13 @@ impl IpmSolver {
                 dot_bz: 0.0,
                 dot_sz: 0.0,
                 dot_xpx: 0.0,
+                norm_x: 0.0,
+                norm_z: 0.0,
+                norm_s: 0.0,
+                norm_rx: 0.0,
+                norm_rz: 0.0,
             },
             rhs_x: vec![0.0; n],
-            rhs_z: vec![0.0; m],
-            rhs_s: vec![0.0; m],
             x2: vec![0.0; n],
             z2: vec![0.0; m],
             x1: vec![0.0; n],
@@ -853,22 +918,32 @@ impl IpmSolver {
         let start = Instant::now();
         self.normq = inf_norm(&values.q);
         self.normb = inf_norm(&values.b);
-        self.equilibrate(values);
-        let empty = QpValues {
+        let warm = self.settings.warm_start && self.warm_available;
+        let st = self.settings;
+        if warm {
+            // (`equilibrate_max_iter = 0` switches equilibration off for warm solves too.)
+            let passes = st.equilibrate_warm_iter.min(st.equilibrate_max_iter);
+            self.equilibrate(values, passes, true);
+        } else {
+            self.equilibrate(values, st.equilibrate_max_iter, false);
+        }
+        let empty = || QpValues {
             p: Vec::new(),
             q: Vec::new(),
             a: Vec::new(),
             b: Vec::new(),
         };
-        let scaled = std::mem::replace(&mut self.scaled, empty);
-        let warm = self.settings.warm_start && self.warm_available;
+        let mut scaled = std::mem::replace(&mut self.scaled, empty());
         let mut status = self.run(&scaled, start, warm);
         self.stats.warm_started = warm;
         if warm && status != Status::Solved && status != Status::TimeLimit {
             // A warm start that does not end solved (a jump in the data, a start too close to
-            // the boundary) is retried cold, so warm starting never changes a solve's outcome,
-            // only its cost.
+            // the boundary) is retried cold, with the scaling computed afresh, so warm
+            // starting never changes a solve's outcome, only its cost.
             let iters = self.iterations;
+            self.scaled = scaled;
+            self.equilibrate(values, st.equilibrate_max_iter, false);
+            scaled = std::mem::replace(&mut self.scaled, empty());
             status = self.run(&scaled, start, false);
             self.iterations += iters;
             self.stats.warm_started = false;
@@ -1093,30 +1168,28 @@ impl IpmSolver {
         let (n_eq, m) = (s.n_eq, s.m);
         let st = self.settings;
         let r = self.refine_steps();
-        for i in n_eq..m {
-            let zi = 1.0 / self.it.z[i];
-            self.zinv[i] = zi;
-            self.h[i] = self.it.s[i] * zi;
+        {
+            let (z, sl) = (&self.it.z[..m], &self.it.s[..m]);
+            let (zinv, h) = (&mut self.zinv[..m], &mut self.h[..m]);
+            for i in n_eq..m {
+                let zi = 1.0 / z[i];
+                zinv[i] = zi;
+                h[i] = sl[i] * zi;
+            }
         }
         self.kkt.set_diagonal(&self.p_diag, &self.h, st.static_reg);
         if !self.factor() {
             return Err(Status::FactorError);
         }
-        // Affine (predictor) right-hand side: rx, rz, s.z (so ds_const = s on inequality rows).
-        self.rhs_x.copy_from_slice(&self.res.rx);
-        self.rhs_z.copy_from_slice(&self.res.rz);
-        self.rhs_s[..n_eq].fill(0.0);
-        for i in n_eq..m {
-            self.rhs_s[i] = self.it.s[i] * self.it.z[i];
-        }
-        self.direction_rhs();
+        // Affine (predictor) right-hand side: rx, rz, s.z.
+        self.reduced_rhs(1.0, |s, z, _, _| s * z);
         // The constant system K [x2; z2] = [-q; b] and the affine one, in one pass over the
         // factor when unrefined.
         let solved = if r == 0 {
             self.kkt.solve2_unrefined(
                 &self.neg_q,
                 &v.b,
-                &self.rhs_x,
+                &self.res.rx,
                 &self.wz,
                 &mut self.x2,
                 &mut self.z2,
@@ -1128,7 +1201,7 @@ impl IpmSolver {
                 .solve(&st, r, &self.neg_q, &v.b, &mut self.x2, &mut self.z2)
                 && self
                     .kkt
-                    .solve(&st, r, &self.rhs_x, &self.wz, &mut self.x1, &mut self.z1)
+                    .solve(&st, r, &self.res.rx, &self.wz, &mut self.x1, &mut self.z1)
         };
         if !solved {
             return Err(Status::NumericalError);
@@ -1136,86 +1209,121 @@ impl IpmSolver {
         let tau_den = self.tau_denominator(v);
         let rhs_tau = self.res.rtau;
         let rhs_kappa = self.it.tau * self.it.kappa;
-        if !self.direction_finish(v, rhs_tau, rhs_kappa, tau_den) {
+        let Some(alpha_aff) = self.direction_finish(v, rhs_tau, rhs_kappa, tau_den) else {
             return Err(Status::NumericalError);
-        }
-        let alpha_aff = self.step_length();
+        };
         let sigma = (1.0 - alpha_aff).powi(3);
         // Reduced Mehrotra correction in the first iteration (badly centred start).
         let mcorr = if iter > 1 { 1.0 } else { alpha_aff };
 
-        // Combined (corrector) direction.
+        // Combined (corrector) direction: (1 - sigma) (rx, rz), s.z + ds.dz - sigma mu.
         let sm = sigma * mu;
         for (r, &x) in self.rhs_x.iter_mut().zip(&self.res.rx) {
             *r = (1.0 - sigma) * x;
         }
-        for i in n_eq..m {
-            self.rhs_s[i] =
-                self.it.s[i] * self.it.z[i] + mcorr * self.step.s[i] * self.step.z[i] - sm;
-        }
-        for (r, &x) in self.rhs_z.iter_mut().zip(&self.res.rz) {
-            *r = (1.0 - sigma) * x;
-        }
+        self.reduced_rhs(1.0 - sigma, |s, z, ds, dz| s * z + mcorr * ds * dz - sm);
         let rhs_tau = (1.0 - sigma) * self.res.rtau;
         let rhs_kappa = -sm + mcorr * self.step.tau * self.step.kappa + self.it.tau * self.it.kappa;
-        self.direction_rhs();
         if !self
             .kkt
             .solve(&st, r, &self.rhs_x, &self.wz, &mut self.x1, &mut self.z1)
-            || !self.direction_finish(v, rhs_tau, rhs_kappa, tau_den)
         {
             return Err(Status::NumericalError);
         }
-        let alpha = st.max_step_fraction * self.step_length();
+        let Some(alpha) = self.direction_finish(v, rhs_tau, rhs_kappa, tau_den) else {
+            return Err(Status::NumericalError);
+        };
+        let alpha = st.max_step_fraction * alpha;
         if alpha < st.min_terminate_step_length {
             // No usable step: keep the current iterate.
             return Err(Status::InsufficientProgress);
         }
-        self.prev.copy_from(&self.it);
-        let (it, d) = (&mut self.it, &self.step);
-        for (a, &b) in it.x.iter_mut().zip(&d.x) {
-            *a += alpha * b;
+        // The new iterate goes into `prev`'s buffers, then the two swap: `prev` keeps the
+        // current iterate without a copy.
+        let (it, d, new) = (&self.it, &self.step, &mut self.prev);
+        for ((a, &x), &b) in new.x.iter_mut().zip(&it.x).zip(&d.x) {
+            *a = x + alpha * b;
         }
-        for (a, &b) in it.s.iter_mut().zip(&d.s) {
-            *a += alpha * b;
+        for ((a, &x), &b) in new.s.iter_mut().zip(&it.s).zip(&d.s) {
+            *a = x + alpha * b;
         }
-        for (a, &b) in it.z.iter_mut().zip(&d.z) {
-            *a += alpha * b;
+        for ((a, &x), &b) in new.z.iter_mut().zip(&it.z).zip(&d.z) {
+            *a = x + alpha * b;
         }
-        it.tau += alpha * d.tau;
-        it.kappa += alpha * d.kappa;
+        new.tau = it.tau + alpha * d.tau;
+        new.kappa = it.kappa + alpha * d.kappa;
+        std::mem::swap(&mut self.it, &mut self.prev);
         Ok(())
     }
 
     /// Ruiz equilibration of `[[P, A'], [A, 0]]` with cost scaling (Clarabel's scheme):
-    /// `scaled = (c D P D, c D q, E A D, E b)`.
-    fn equilibrate(&mut self, v: &QpValues) {
+    /// `scaled = (c D P D, c D q, E A D, E b)`, `passes` passes. From scratch (`D = E = I`,
+    /// `c = 1`) unless `from_previous`, which starts from the scaling of the previous solve (a
+    /// warm solve: consecutive QPs of a sequence differ little, so the previous scaling is
+    /// nearly the fixed point for this data, and a pass or two keep it adapted).
+    fn equilibrate(&mut self, v: &QpValues, passes: u32, from_previous: bool) {
         let s = self.structure;
         let st = self.settings;
-        let sv = &mut self.scaled;
-        sv.p.copy_from_slice(&v.p);
-        sv.q.copy_from_slice(&v.q);
-        sv.a.copy_from_slice(&v.a);
-        sv.b.copy_from_slice(&v.b);
-        self.d.fill(1.0);
-        self.e.fill(1.0);
-        self.c = 1.0;
         let (lo, hi) = (st.equilibrate_min_scaling, st.equilibrate_max_scaling);
-        // dinv/einv serve as the work vectors of each pass.
-        let (dw, ew) = (&mut self.dinv, &mut self.einv);
-        for _ in 0..st.equilibrate_max_iter {
+        // Split borrows: the loops below keep every slice in registers.
+        let Self {
+            scaled: sv,
+            d,
+            e,
+            dinv: dw,
+            einv: ew,
+            c,
+            ..
+        } = self;
+        let (pc, pr, ac, ar) = (s.p_colptr, s.p_rowval, s.a_colptr, s.a_rowval);
+        if from_previous {
+            let cs = *c;
+            for col in 0..s.n {
+                let dc = d[col];
+                for k in pc[col]..pc[col + 1] {
+                    sv.p[k] = v.p[k] * (cs * d[pr[k]] * dc);
+                }
+                for k in ac[col]..ac[col + 1] {
+                    sv.a[k] = v.a[k] * (e[ar[k]] * dc);
+                }
+                sv.q[col] = v.q[col] * (cs * dc);
+            }
+            for ((b, &vb), &ei) in sv.b.iter_mut().zip(&v.b).zip(e.iter()) {
+                *b = vb * ei;
+            }
+        } else {
+            sv.p.copy_from_slice(&v.p);
+            sv.q.copy_from_slice(&v.q);
+            sv.a.copy_from_slice(&v.a);
+            sv.b.copy_from_slice(&v.b);
+            d.fill(1.0);
+            e.fill(1.0);
+            *c = 1.0;
+        }
+        // dinv/einv serve as the work vectors of each pass. The data are finite (checked by
+        // the caller), so plain comparisons give the same maxima as `f64::max`.
+        for _ in 0..passes {
             dw.fill(0.0);
             ew.fill(0.0);
-            for c in 0..s.n {
-                for k in s.p_colptr[c]..s.p_colptr[c + 1] {
-                    let (r, a) = (s.p_rowval[k], sv.p[k].abs());
-                    dw[c] = dw[c].max(a);
-                    dw[r] = dw[r].max(a);
+            for col in 0..s.n {
+                let mut mc = 0.0f64;
+                let (pk, ak) = (pc[col]..pc[col + 1], ac[col]..ac[col + 1]);
+                for (&r, &x) in pr[pk.clone()].iter().zip(&sv.p[pk]) {
+                    let a = x.abs();
+                    mc = if a > mc { a } else { mc };
+                    if a > dw[r] {
+                        dw[r] = a;
+                    }
                 }
-                for k in s.a_colptr[c]..s.a_colptr[c + 1] {
-                    let (r, a) = (s.a_rowval[k], sv.a[k].abs());
-                    dw[c] = dw[c].max(a);
-                    ew[r] = ew[r].max(a);
+                for (&r, &x) in ar[ak.clone()].iter().zip(&sv.a[ak]) {
+                    let a = x.abs();
+                    mc = if a > mc { a } else { mc };
+                    if a > ew[r] {
+                        ew[r] = a;
+                    }
+                }
+                if mc > dw[col] {
+                    dw[col] = mc;
                 }
             }
             // Pass factor 1/sqrt(norm) (1 for empty rows/columns), with the cumulative scaling
@@ -1231,46 +1339,49 @@ impl IpmSolver {
                     x
                 };
             };
-            for (w, &d) in dw.iter_mut().zip(&self.d) {
-                factor(w, d);
+            for (w, &di) in dw.iter_mut().zip(d.iter()) {
+                factor(w, di);
             }
-            for (w, &e) in ew.iter_mut().zip(&self.e) {
-                factor(w, e);
+            for (w, &ei) in ew.iter_mut().zip(e.iter()) {
+                factor(w, ei);
             }
-            for c in 0..s.n {
-                for k in s.p_colptr[c]..s.p_colptr[c + 1] {
-                    sv.p[k] *= dw[s.p_rowval[k]] * dw[c];
+            // Scale, and the cost scaling's mean column norm of the scaled P on the way.
+            let mut mean = 0.0;
+            for col in 0..s.n {
+                let dc = dw[col];
+                let mut mcol = 0.0f64;
+                for k in pc[col]..pc[col + 1] {
+                    let x = sv.p[k] * (dw[pr[k]] * dc);
+                    sv.p[k] = x;
+                    let a = x.abs();
+                    mcol = if a > mcol { a } else { mcol };
                 }
-                for k in s.a_colptr[c]..s.a_colptr[c + 1] {
-                    sv.a[k] *= ew[s.a_rowval[k]] * dw[c];
+                mean += mcol;
+                for k in ac[col]..ac[col + 1] {
+                    sv.a[k] *= ew[ar[k]] * dc;
                 }
-                sv.q[c] *= dw[c];
-                self.d[c] *= dw[c];
+                sv.q[col] *= dc;
+                d[col] *= dc;
             }
-            for (i, &w) in ew.iter().enumerate() {
-                sv.b[i] *= w;
-                self.e[i] *= w;
+            for ((b, ei), &w) in sv.b.iter_mut().zip(e.iter_mut()).zip(ew.iter()) {
+                *b *= w;
+                *ei *= w;
             }
             // Cost scaling: the larger of |q|_inf and the mean column norm of P to one.
-            let mut mean = 0.0;
-            for c in 0..s.n {
-                let col = &sv.p[s.p_colptr[c]..s.p_colptr[c + 1]];
-                mean += col.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-            }
             mean /= s.n.max(1) as f64;
             let nq = inf_norm(&sv.q);
             if mean != 0.0 && nq != 0.0 {
-                let ct = (1.0 / nq.max(mean)).clamp(lo / self.c, hi / self.c);
+                let ct = (1.0 / nq.max(mean)).clamp(lo / *c, hi / *c);
                 sv.p.iter_mut().for_each(|x| *x *= ct);
                 sv.q.iter_mut().for_each(|x| *x *= ct);
-                self.c *= ct;
+                *c *= ct;
             }
         }
-        for (i, &d) in self.dinv.iter_mut().zip(&self.d) {
-            *i = 1.0 / d;
+        for (i, &di) in dw.iter_mut().zip(d.iter()) {
+            *i = 1.0 / di;
         }
-        for (i, &e) in self.einv.iter_mut().zip(&self.e) {
-            *i = 1.0 / e;
+        for (i, &ei) in ew.iter_mut().zip(e.iter()) {
+            *i = 1.0 / ei;
         }
     }
 
@@ -1281,31 +1392,53 @@ impl IpmSolver {
         ok
     }
 
+    /// Residuals, the products they are built from, and the norms of `update_info`.
     fn update_residuals(&mut self, v: &QpValues) {
         let s = self.structure;
-        let (it, r) = (&self.it, &mut self.res);
+        let Self {
+            it,
+            res: r,
+            d,
+            dinv,
+            e,
+            einv,
+            ..
+        } = self;
         sym_mul(s, &v.p, &it.x, &mut r.px);
         r.rz_inf.copy_from_slice(&it.s);
-        for c in 0..s.n {
-            let xc = it.x[c];
+        let tau = it.tau;
+        let (n, m, n_eq) = (s.n, s.m, s.n_eq);
+        // Slices of exactly n (m) entries: the indexing below needs no bounds checks.
+        let (x, q, px, d, dinv) = (&it.x[..n], &v.q[..n], &r.px[..n], &d[..n], &dinv[..n]);
+        let (rx_inf, rxv) = (&mut r.rx_inf[..n], &mut r.rx[..n]);
+        let (z, sv, b, e, einv) = (&it.z[..m], &it.s[..m], &v.b[..m], &e[..m], &einv[..m]);
+        let (rz_inf, rzv) = (&mut r.rz_inf[..m], &mut r.rz[..m]);
+        for c in 0..n {
+            let xc = x[c];
             let mut acc = 0.0;
-            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
-                let row = s.a_rowval[e];
-                r.rz_inf[row] += v.a[e] * xc;
-                acc += v.a[e] * it.z[row];
+            let col = s.a_colptr[c]..s.a_colptr[c + 1];
+            for (&row, &a) in s.a_rowval[col.clone()].iter().zip(&v.a[col]) {
+                rz_inf[row] += a * xc;
+                acc += a * z[row];
             }
-            r.rx_inf[c] = -acc;
+            rx_inf[c] = -acc;
+            rxv[c] = -px[c] - tau * q[c] + rx_inf[c];
         }
-        for i in 0..s.n {
-            r.rx[i] = -r.px[i] - it.tau * v.q[i] + r.rx_inf[i];
+        for i in 0..m {
+            rzv[i] = rz_inf[i] - tau * b[i];
         }
-        for i in 0..s.m {
-            r.rz[i] = r.rz_inf[i] - it.tau * v.b[i];
-        }
-        r.dot_qx = dot(&v.q, &it.x);
-        r.dot_bz = dot(&v.b, &it.z);
-        r.dot_sz = dot(&it.s[s.n_eq..], &it.z[s.n_eq..]);
-        r.dot_xpx = dot(&it.x, &r.px);
+        // Dot products and norms in lane-parallel passes (see `scaled_norm`).
+        r.dot_qx = dot(q, x);
+        r.dot_xpx = dot(x, px);
+        r.dot_bz = dot(b, z);
+        r.dot_sz = dot(&sv[n_eq..], &z[n_eq..]);
+        (r.norm_x, r.norm_z, r.norm_s, r.norm_rx, r.norm_rz) = (
+            scaled_norm(x, d),
+            scaled_norm(z, e),
+            scaled_norm(sv, einv),
+            scaled_norm(rxv, dinv),
+            scaled_norm(rzv, einv),
+        );
         r.rtau = r.dot_qx + r.dot_bz + it.kappa + r.dot_xpx / it.tau;
         self.stats.refine_steps = self.kkt.refine_steps;
     }
@@ -1319,15 +1452,9 @@ impl IpmSolver {
         let xpx_half = 0.5 * r.dot_xpx * tinv * tinv;
         info.cost_primal = (r.dot_qx * tinv + xpx_half) * cinv;
         info.cost_dual = (-r.dot_bz * tinv - xpx_half) * cinv;
-        let (normx, normz, norms) = (
-            scaled_norm(&it.x, &self.d),
-            scaled_norm(&it.z, &self.e) * cinv,
-            scaled_norm(&it.s, &self.einv),
-        );
-        info.res_primal = scaled_norm(&r.rz, &self.einv) * tinv
-            / (1.0f64).max(self.normb + (normx + norms) * tinv);
-        info.res_dual = scaled_norm(&r.rx, &self.dinv) * tinv * cinv
-            / (1.0f64).max(self.normq + (normx + normz) * tinv);
+        let (normx, normz, norms) = (r.norm_x, r.norm_z * cinv, r.norm_s);
+        info.res_primal = r.norm_rz * tinv / (1.0f64).max(self.normb + (normx + norms) * tinv);
+        info.res_dual = r.norm_rx * tinv * cinv / (1.0f64).max(self.normq + (normx + normz) * tinv);
         info.gap_abs = (info.cost_primal - info.cost_dual).abs();
         info.gap_rel =
             info.gap_abs / (1.0f64).max(info.cost_primal.abs().min(info.cost_dual.abs()));
@@ -1407,66 +1534,59 @@ impl IpmSolver {
         self.it.kappa * tinv - dot(&v.q, &self.x2) - dot(&v.b, &self.z2) + q1 - q2
     }
 
-    /// The reduced right-hand side of the step for `rhs_*` (Clarabel's reduced solve):
-    /// `ds_const = rhs_s / z`, `wz = ds_const - rhs_z`; the system is `K [x1; z1] = [rhs_x; wz]`.
-    fn direction_rhs(&mut self) {
-        let n_eq = self.structure.n_eq;
-        self.ds_const[..n_eq].fill(0.0);
-        self.wz[..n_eq]
-            .iter_mut()
-            .zip(&self.rhs_z[..n_eq])
-            .for_each(|(w, &r)| *w = -r);
-        for (((dc, w), (&rs, &zi)), &rz) in self.ds_const[n_eq..]
-            .iter_mut()
-            .zip(&mut self.wz[n_eq..])
-            .zip(self.rhs_s[n_eq..].iter().zip(&self.zinv[n_eq..]))
-            .zip(&self.rhs_z[n_eq..])
-        {
-            *dc = rs * zi;
-            *w = *dc - rz;
+    /// The reduced right-hand side of a step (Clarabel's reduced solve) with `rhs_z = w rz`
+    /// and `rhs_s[i] = rhs_s(s_i, z_i, ds_i, dz_i)` on inequality rows (`ds, dz`: the current
+    /// `step`): `ds_const = rhs_s / z`, `wz = ds_const - rhs_z`; the system is
+    /// `K [x1; z1] = [rhs_x; wz]`.
+    fn reduced_rhs(&mut self, w: f64, rhs_s: impl Fn(f64, f64, f64, f64) -> f64) {
+        let (n_eq, m) = (self.structure.n_eq, self.structure.m);
+        let (sl, z, zinv, rz) = (
+            &self.it.s[..m],
+            &self.it.z[..m],
+            &self.zinv[..m],
+            &self.res.rz[..m],
+        );
+        let (ds, dz) = (&self.step.s[..m], &self.step.z[..m]);
+        let (dc, wz) = (&mut self.ds_const[..m], &mut self.wz[..m]);
+        for i in 0..n_eq {
+            dc[i] = 0.0;
+            wz[i] = -(w * rz[i]);
+        }
+        for i in n_eq..m {
+            let c = rhs_s(sl[i], z[i], ds[i], dz[i]) * zinv[i];
+            dc[i] = c;
+            wz[i] = c - w * rz[i];
         }
     }
 
-    /// The step `step` from the solution `(x1, z1)` of the reduced system and `(x2, z2)`.
+    /// The step `step` from the solution `(x1, z1)` of the reduced system and `(x2, z2)`,
+    /// and its length: the largest in (0, 1] keeping `s, z` (inequality rows), `tau` and
+    /// `kappa` non-negative (computed with the step's rows). `None` when the step is not
+    /// finite.
     fn direction_finish(
         &mut self,
         v: &QpValues,
         rhs_tau: f64,
         rhs_kappa: f64,
         tau_den: f64,
-    ) -> bool {
+    ) -> Option<f64> {
         let s = self.structure;
-        let (n_eq, m) = (s.n_eq, s.m);
+        let n_eq = s.n_eq;
         let (it, r) = (&self.it, &self.res);
         let tinv = 1.0 / it.tau;
         // 2 xi'P x1 = 2 (P x)'x1 / tau.
-        let tau_num = rhs_tau - rhs_kappa * tinv
-            + dot(&v.q, &self.x1)
-            + dot(&v.b, &self.z1)
-            + 2.0 * tinv * dot(&r.px, &self.x1);
+        let (qx1, pxx1) = (dot(&v.q, &self.x1), dot(&r.px, &self.x1));
+        let tau_num = rhs_tau - rhs_kappa * tinv + qx1 + dot(&v.b, &self.z1) + 2.0 * tinv * pxx1;
         let dtau = tau_num / tau_den;
         if !dtau.is_finite() {
-            return false;
+            return None;
         }
         let d = &mut self.step;
         d.tau = dtau;
-        for i in 0..s.n {
-            d.x[i] = self.x1[i] + dtau * self.x2[i];
-        }
-        for i in 0..m {
-            d.z[i] = self.z1[i] + dtau * self.z2[i];
-        }
-        d.s[..n_eq].fill(0.0);
-        for i in n_eq..m {
-            d.s[i] = -(self.h[i] * d.z[i] + self.ds_const[i]);
-        }
         d.kappa = -(rhs_kappa + it.kappa * dtau) * tinv;
-        true
-    }
-
-    /// Largest step in (0, 1] keeping `s, z` (inequality rows), `tau` and `kappa` non-negative.
-    fn step_length(&self) -> f64 {
-        let (it, d) = (&self.it, &self.step);
+        for ((dx, &x1), &x2) in d.x.iter_mut().zip(&self.x1).zip(&self.x2) {
+            *dx = x1 + dtau * x2;
+        }
         let mut a: f64 = 1.0;
         if d.tau < 0.0 {
             a = a.min(-it.tau / d.tau);
@@ -1474,22 +1594,32 @@ impl IpmSolver {
         if d.kappa < 0.0 {
             a = a.min(-it.kappa / d.kappa);
         }
-        let n_eq = self.structure.n_eq;
-        let rows = n_eq..self.structure.m;
-        for ((&z, &dz), (&s, &ds)) in it.z[rows.clone()]
-            .iter()
-            .zip(&d.z[rows.clone()])
-            .zip(it.s[rows.clone()].iter().zip(&d.s[rows]))
-        {
+        let m = s.m;
+        let (z1, z2, h, dc) = (
+            &self.z1[..m],
+            &self.z2[..m],
+            &self.h[..m],
+            &self.ds_const[..m],
+        );
+        let (dz, ds, z, sl) = (&mut d.z[..m], &mut d.s[..m], &it.z[..m], &it.s[..m]);
+        for i in 0..n_eq {
+            dz[i] = z1[i] + dtau * z2[i];
+            ds[i] = 0.0;
+        }
+        for i in n_eq..m {
+            let dzi = z1[i] + dtau * z2[i];
+            let dsi = -(h[i] * dzi + dc[i]);
+            dz[i] = dzi;
+            ds[i] = dsi;
             // Divide only where the component limits the current step.
-            if z + a * dz < 0.0 {
-                a = -z / dz;
+            if z[i] + a * dzi < 0.0 {
+                a = -z[i] / dzi;
             }
-            if s + a * ds < 0.0 {
-                a = -s / ds;
+            if sl[i] + a * dsi < 0.0 {
+                a = -sl[i] / dsi;
             }
         }
-        a
+        Some(a)
     }
 }
 

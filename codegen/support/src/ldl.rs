@@ -34,7 +34,11 @@
 //! the columns by elimination-tree level, so that neighbouring columns are independent and
 //! their pivot divisions and solve chains overlap. The right-looking updates use the unscaled
 //! column (`w = d_j l`), `t[(r_b, r_a)] -= w_a w_b / d_j`, and each column is scaled right after
-//! its updates.
+//! its updates. Long columns (dense parts of a factor, as in the benchmark families with dense
+//! `A`) have runs of updates with consecutive targets, `t[tg + k] -= (w_a / d_j) w_{b + k}`:
+//! those are stored as runs and done by a vectorisable loop; short columns (the MPC's) keep the
+//! triples. One record per column in elimination order, `[j, end of triples, end of runs, end
+//! of L]`, drives the loop (the starts are the previous column's ends).
 
 /// The symbolic factorisation: constant index arrays (see the module documentation).
 #[derive(Debug, Clone, Copy)]
@@ -171,11 +175,15 @@ fn st(v: &mut [f64], i: u32, x: f64) {
     unsafe { *v.get_unchecked_mut(i) = x }
 }
 
+/// Shortest average run of consecutive update targets for which a column's off-diagonal
+/// updates are stored as runs rather than triples.
+const MIN_RUN: usize = 4;
+
 /// Numeric factors and work space for one pattern; built once, reused for every factorisation.
 ///
 /// The pattern's tables are copied into flat `u32` arrays here (a third of the bytes of the
 /// `usize` tables, so factor and solves stream through L1 instead of L2): per column, its update
-/// triples `(target, a, b)`; per entry of `L`, its `(row, column)`.
+/// triples `(target, a, b)` or runs; per entry of `L`, its `(row, column)`.
 #[derive(Debug, Clone)]
 pub struct Ldl {
     n: usize,
@@ -189,13 +197,19 @@ pub struct Ldl {
     sign: Vec<f64>,
     /// Position in `t` of each off-diagonal entry of `K`.
     k_pos: Vec<u32>,
-    /// The columns in elimination order (the wavefront schedule of [`Ldl::new`]).
-    order: Vec<u32>,
-    /// Per column `j`: its updates `upd[col[j][0]..col[j][1]]` (`t[tg] -= t[a] t[b] / d_j`),
-    /// and its entries of `L`, `t[n + col[j][2] .. n + col[j][3]]`.
-    col: Vec<[u32; 4]>,
+    /// The columns in elimination order (the wavefront schedule of [`Ldl::new`]), each
+    /// `[j, upd_end, run_end, l_end]`: column `j`'s updates are the triples
+    /// `upd[previous upd_end..upd_end]` (`t[tg] -= t[a] t[b] / d_j`) and the runs
+    /// `runs[previous run_end..run_end]`, its entries of `L` are `t[previous l_end..l_end]`
+    /// (triples, runs and `L` are all stored in elimination order, so one end per column
+    /// suffices).
+    sched: Vec<[u32; 4]>,
+    /// Runs of updates with consecutive targets, for the long columns of dense parts of a
+    /// factor: `[tg, a, b, len]` is `t[tg + k] -= t[a] t[b + k] / d_j` for `k < len`
+    /// (vectorisable; a column uses runs when they average at least [`MIN_RUN`] updates).
+    runs: Vec<[u32; 4]>,
     upd: Vec<[u32; 3]>,
-    /// `(row, column)` of each entry of `L`, in storage order (columns in `order`).
+    /// `(row, column)` of each entry of `L`, in storage order (columns in elimination order).
     l_ij: Vec<[u32; 2]>,
     /// Storage offset of each entry of `L` in pattern order (`l_colptr/l_rowind`).
     new_pos: Vec<usize>,
@@ -242,25 +256,50 @@ impl Ldl {
             }
         }
         let tpos = |x: usize| u(if x < n { x } else { n + new_pos[x - n] });
-        let mut upd_ptr = vec![0u32; n + 1];
         let mut upd = Vec::with_capacity(p.upd_target.len());
+        let mut runs = Vec::new();
+        let mut sched = Vec::with_capacity(n);
+        let mut run_buf: Vec<[u32; 4]> = Vec::new();
         for &j in &order {
-            upd_ptr[j] = u(upd.len());
             let (s, e) = (p.l_colptr[j], p.l_colptr[j + 1]);
+            // The column's updates, pairs (a, b >= a) row-major; off-diagonal ones (b > a)
+            // grouped into runs of consecutive targets.
             let mut k = p.upd_ptr[j];
+            let (mut diag, mut off) = (Vec::new(), Vec::new());
+            run_buf.clear();
             for a in s..e {
                 for b in a..e {
-                    upd.push([tpos(p.upd_target[k]), tpos(n + a), tpos(n + b)]);
+                    let tr = [tpos(p.upd_target[k]), tpos(n + a), tpos(n + b)];
                     k += 1;
+                    if b == a {
+                        diag.push(tr);
+                        continue;
+                    }
+                    off.push(tr);
+                    match run_buf.last_mut() {
+                        Some(r)
+                            if r[1] == tr[1] && r[0] + r[3] == tr[0] && r[2] + r[3] == tr[2] =>
+                        {
+                            r[3] += 1
+                        }
+                        _ => run_buf.push([tr[0], tr[1], tr[2], 1]),
+                    }
                 }
             }
+            let use_runs = !run_buf.is_empty() && off.len() >= MIN_RUN * run_buf.len();
+            upd.extend_from_slice(&diag);
+            if use_runs {
+                runs.extend_from_slice(&run_buf);
+            } else {
+                upd.extend_from_slice(&off);
+            }
+            sched.push([
+                u(j),
+                u(upd.len()),
+                u(runs.len()),
+                u(n) + l_colptr[j] + u(e - s),
+            ]);
         }
-        // Column ranges are (start, start + count) in the new layout: keep the count per
-        // column through the `order` list.
-        let counts: Vec<u32> = (0..n)
-            .map(|j| u(p.l_colptr[j + 1] - p.l_colptr[j]))
-            .collect();
-        let upd_counts: Vec<u32> = (0..n).map(|j| u(p.upd_ptr[j + 1] - p.upd_ptr[j])).collect();
         Ok(Self {
             n,
             t: vec![0.0; nt],
@@ -268,17 +307,8 @@ impl Ldl {
             dinv: vec![0.0; n],
             sign: p.sign.iter().map(|&s| f64::from(s)).collect(),
             k_pos: p.k_pos.iter().map(|&q| tpos(n + q)).collect(),
-            order: order.iter().map(|&j| u(j)).collect(),
-            col: (0..n)
-                .map(|j| {
-                    [
-                        upd_ptr[j],
-                        upd_ptr[j] + upd_counts[j],
-                        l_colptr[j],
-                        l_colptr[j] + counts[j],
-                    ]
-                })
-                .collect(),
+            sched,
+            runs,
             upd,
             l_ij,
             new_pos,
@@ -310,29 +340,57 @@ impl Ldl {
         let m = n.min(diag.len());
         t[..m].copy_from_slice(&diag[..m]);
         let mut n_reg = 0;
-        for &j in &self.order {
-            let j = j as usize;
-            let mut dj = t[j];
+        let (upd, runs, sign, dinv) = (
+            &self.upd[..],
+            &self.runs[..],
+            &self.sign[..],
+            &mut self.dinv[..],
+        );
+        let (mut u, mut r, mut l) = (0usize, 0usize, n);
+        for &[j, ue, re, le] in &self.sched {
+            let mut dj = ld(t, j);
             if !dj.is_finite() {
-                return Err(LdlError::NonFinitePivot { index: j });
+                return Err(LdlError::NonFinitePivot { index: j as usize });
             }
-            let s = self.sign[j];
+            let s = ld(sign, j);
             if s * dj <= eps {
                 dj = s * delta;
                 n_reg += 1;
             }
-            t[j] = dj;
+            st(t, j, dj);
             let di = 1.0 / dj;
-            self.dinv[j] = di;
+            st(dinv, j, di);
             // Right-looking updates with the unscaled column, then the column is scaled: no
             // later update reads it (updates of column j only target its etree ancestors).
-            let [us, ue, ls, le] = self.col[j];
-            for &[tg, a, b] in &self.upd[us as usize..ue as usize] {
+            // SAFETY (all unchecked accesses): the schedule's ends are cumulative and bounded
+            // by the lengths of `upd`, `runs` and `t` (built in `new`).
+            let ue = ue as usize;
+            while u < ue {
+                let [tg, a, b] = *unsafe { upd.get_unchecked(u) };
                 let v = ld(t, tg) - ld(t, a) * ld(t, b) * di;
                 st(t, tg, v);
+                u += 1;
             }
-            for l in &mut t[n + ls as usize..n + le as usize] {
-                *l *= di;
+            let re = re as usize;
+            while r < re {
+                let [tg, a, b, len] = *unsafe { runs.get_unchecked(r) };
+                let (tg, b, len) = (tg as usize, b as usize, len as usize);
+                let wa = ld(t, a) * di;
+                // Targets lie in a later column (an ancestor, stored after column j), the
+                // sources in column j: split there, so the loop vectorises.
+                debug_assert!(b + len <= tg && tg + len <= t.len());
+                let (src, dst) = t.split_at_mut(tg);
+                for (x, &y) in dst[..len].iter_mut().zip(&src[b..b + len]) {
+                    *x -= wa * y;
+                }
+                r += 1;
+            }
+            let le = le as usize;
+            debug_assert!(le <= t.len());
+            while l < le {
+                let x = unsafe { t.get_unchecked_mut(l) };
+                *x *= di;
+                l += 1;
             }
         }
         self.dynamic_regularizations = n_reg;
@@ -657,6 +715,46 @@ mod tests {
             for i in 0..n {
                 assert!((2.0 * x2[i] - reference[i]).abs() <= 1e-9 * scale);
             }
+        }
+    }
+
+    #[test]
+    fn dense_columns_update_in_runs_like_a_dense_solve() {
+        // A dense quasi-definite matrix: its long columns take the run path.
+        let mut rng = Lcg(19);
+        let (n1, n2) = (12, 20);
+        let n = n1 + n2;
+        let mut a = vec![vec![0.0; n]; n];
+        for i in 0..n {
+            for j in 0..i {
+                let v = rng.range(-0.5, 0.5);
+                if i < n1 || j < n1 {
+                    a[i][j] = v;
+                    a[j][i] = v;
+                }
+            }
+        }
+        for i in 0..n {
+            let off: f64 = a[i].iter().map(|v| v.abs()).sum();
+            a[i][i] = if i < n1 {
+                1.0 + off
+            } else {
+                -rng.range(0.1, 1.0)
+            };
+        }
+        let sign = (0..n).map(|i| if i < n1 { 1 } else { -1 }).collect();
+        let o = Owned::from_dense(&a, sign);
+        let p = o.pattern();
+        let mut ldl = Ldl::new(&p).unwrap();
+        assert!(!ldl.runs.is_empty(), "no column took the run path");
+        ldl.factor(&p, &o.values(&a), 0.0, 1e-7).unwrap();
+        let b: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+        let mut x = b.clone();
+        ldl.solve(&mut x);
+        let reference = dense_solve(&a, &b);
+        let scale = reference.iter().fold(1.0f64, |m, v| m.max(v.abs()));
+        for i in 0..n {
+            assert!((x[i] - reference[i]).abs() <= 1e-10 * scale, "x[{i}]");
         }
     }
 
