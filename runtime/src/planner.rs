@@ -497,21 +497,22 @@ impl Planner {
                 } else {
                     self.above_count = 0;
                 }
-                if self.allow_stepping && self.above_count >= self.switch_hold {
-                    if let Some((side, i)) = self.cheaper_first_step(t_s, x0) {
-                        self.switches.push(Switch {
-                            t_s,
-                            from: Mode::Stand,
-                            to: Mode::Step,
-                        });
-                        self.mode = Mode::Step;
-                        self.stance = side;
-                        self.t_in_step = 0.0;
-                        self.above_count = 0;
-                        self.below_count = 0;
-                        self.adopt_step_plan(t_s, i);
-                        return self.output();
-                    }
+                if self.allow_stepping
+                    && self.above_count >= self.switch_hold
+                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0)
+                {
+                    self.switches.push(Switch {
+                        t_s,
+                        from: Mode::Stand,
+                        to: Mode::Step,
+                    });
+                    self.mode = Mode::Step;
+                    self.stance = side;
+                    self.t_in_step = 0.0;
+                    self.above_count = 0;
+                    self.below_count = 0;
+                    self.adopt_step_plan(t_s, i);
+                    return self.output();
                 }
                 if stand_ok {
                     self.cop = [self.stand.plan.cop[0][0], self.stand.plan.cop[0][1]];

@@ -107,8 +107,8 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
     );
 }
 
-/// Issue 6 (paper Results 1-3) on the full robot. These run on the simulator's true state: on
-/// the estimated state stepping still falls within a few steps (`step_in_place.toml`).
+// Issue 6 (paper Results 1-3) on the full robot. These run on the simulator's true state: on
+// the estimated state stepping still falls within a few steps (`step_in_place.toml`).
 
 /// Largest horizontal distance of the CoM from where it started.
 fn max_wander_m(r: &RunResult) -> f64 {
