@@ -406,18 +406,17 @@ impl Planner {
         ok
     }
 
-    /// Centre of the support the standing MPC evaluates: the standing feet, or while stepping
-    /// the stance foot and the swing foot at its planned foothold ("the current foot placement"
-    /// once the step completes).
-    fn monitor_centre(&self) -> [f64; 2] {
+    /// The two feet of the support the standing MPC evaluates: the standing feet, or while
+    /// stepping the stance foot and the swing foot at its planned foothold ("the current foot
+    /// placement" once the step completes).
+    fn monitor_feet(&self) -> [[f64; 2]; 2] {
         if self.mode == Mode::Step {
-            let stance = self.feet[self.stance.index()];
             let swing = self
                 .next_foothold
                 .unwrap_or(self.feet[self.stance.other().index()]);
-            [(stance[0] + swing[0]) / 2.0, (stance[1] + swing[1]) / 2.0]
+            [self.feet[self.stance.index()], swing]
         } else {
-            self.feet_centre()
+            self.feet
         }
     }
 
@@ -438,17 +437,9 @@ impl Planner {
 
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4]) -> bool {
         self.fill_common(Which::Stand, t_s, x0);
-        self.stand.input.foot = self.monitor_centre();
-        let width = match self.mode {
-            Mode::Step => {
-                let swing = self
-                    .next_foothold
-                    .unwrap_or(self.feet[self.stance.other().index()]);
-                (self.feet[self.stance.index()][1] - swing[1]).abs()
-            }
-            Mode::Stand => (self.feet[0][1] - self.feet[1][1]).abs(),
-        };
-        self.stand.input.u_off = self.stand_cop_box(width);
+        let [a, b] = self.monitor_feet();
+        self.stand.input.foot = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+        self.stand.input.u_off = self.stand_cop_box((a[1] - b[1]).abs());
         let res = self.stand.solve();
         self.record(t_s, Which::Stand, &res)
     }
