@@ -426,7 +426,7 @@ impl Planner {
     /// region, so the lateral half-size scales with the separation (never above the spec's).
     /// Without this the box promised CoPs up to 6 cm outside the real feet after a step-in-place
     /// phase, and the full robot could not realise them.
-    pub fn stand_cop_box(&self, width_m: f64) -> [f64; 2] {
+    fn stand_cop_box(&self, width_m: f64) -> [f64; 2] {
         let scale = if self.start_width_m > 1e-6 {
             (width_m / self.start_width_m).clamp(0.0, 1.0)
         } else {
