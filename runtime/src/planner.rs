@@ -9,7 +9,9 @@
 
 use crate::log::{Mode, Side};
 use crate::obstacles;
-use crate::scenario::{Command, Linearization, Scenario, SolverChoice, StartMode, Target};
+use crate::scenario::{
+    Command, LateralReference, Linearization, Scenario, SolverChoice, StartMode, Target,
+};
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::diag::LocatedErrors;
@@ -137,6 +139,7 @@ pub struct Planner {
     switch_hold: usize,
     allow_stepping: bool,
     allow_return_to_stand: bool,
+    lateral_reference: LateralReference,
     return_hold: usize,
     /// Position to hold (start CoM, for `Command::Hold`).
     hold_point: [f64; 2],
@@ -232,6 +235,7 @@ impl Planner {
             switch_hold: sc.switch_hold_solves,
             allow_stepping: sc.allow_stepping,
             allow_return_to_stand: sc.allow_return_to_stand,
+            lateral_reference: sc.lateral_reference,
             return_hold: sc.return_hold_solves,
             hold_point: com0,
             stand_u_off,
@@ -300,7 +304,9 @@ impl Planner {
         }
     }
 
-    fn fill_common(&mut self, which: Which, t_s: f64, x0: [f64; 4]) {
+    /// Fills the inputs both MPCs share. `gait`: for a stepping MPC, its stance and the time
+    /// into the current step (the phase of the periodic-gait reference).
+    fn fill_common(&mut self, which: Which, t_s: f64, x0: [f64; 4], gait: Option<(Side, f64)>) {
         let dt = mpc::STAND.dt_s;
         let first_dt = if self.mode == Mode::Step {
             self.first_dt()
@@ -312,6 +318,17 @@ impl Planner {
             Linearization::CurrentCom => None,
         };
         let com = [x0[0], x0[2]];
+        // Stepping with a periodic-gait reference: the line's reference plus the gait's sway
+        // at each node; the line through the current CoM is found by removing today's sway.
+        let periodic = self.lateral_reference == LateralReference::PeriodicGait;
+        let orbit_at = |k: usize| -> [f64; 2] {
+            match gait {
+                Some((stance, t_in)) if periodic => {
+                    lateral_orbit(stance, t_in + Self::node_offset(first_dt, k))
+                }
+                _ => [0.0, 0.0],
+            }
+        };
         obstacles::nearest_present(&self.obstacles, t_s, com, MAX_OBSTACLES, &mut self.scratch);
         let hold = self.hold_point;
         let command = &self.command;
@@ -324,7 +341,7 @@ impl Planner {
         solver.mpc.set_first_dt(&mut solver.input, first_dt);
         let input = &mut solver.input;
         input.x0 = x0;
-        let mut p_ref = com;
+        let mut p_ref = [com[0], com[1] - orbit_at(0)[0]];
         for k in 0..NODES {
             let tk = t_s + Self::node_offset(first_dt, k);
             let hk = if k == 1 { first_dt } else { dt };
@@ -340,7 +357,8 @@ impl Planner {
                     [p_ref[0], v[0], p_ref[1], v[1]]
                 }
             };
-            input.com_ref[k] = r;
+            let o = orbit_at(k);
+            input.com_ref[k] = [r[0], r[1], r[2] + o[0], r[3] + o[1]];
         }
         for m in 0..MAX_OBSTACLES {
             for k in 0..NODES {
@@ -436,7 +454,7 @@ impl Planner {
     }
 
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4]) -> bool {
-        self.fill_common(Which::Stand, t_s, x0);
+        self.fill_common(Which::Stand, t_s, x0, None);
         let [a, b] = self.monitor_feet();
         self.stand.input.foot = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
         self.stand.input.u_off = self.stand_cop_box((a[1] - b[1]).abs());
@@ -452,7 +470,12 @@ impl Planner {
         phase_node: usize,
     ) -> Option<(usize, f64)> {
         let i = self.step_solver_index(stance, phase_node)?;
-        self.fill_common(Which::Step(i), t_s, x0);
+        let t_in = if self.mode == Mode::Step {
+            self.t_in_step
+        } else {
+            0.0
+        };
+        self.fill_common(Which::Step(i), t_s, x0, Some((stance, t_in)));
         let s = &mut self.steps[i];
         s.input.foot = self.feet[stance.index()];
         let tstep = s.mpc.step_period_s;
@@ -670,6 +693,30 @@ impl Planner {
 
 /// Side of the foot placed by future step `j` (1-based) from a stance, as the generator
 /// orders steps (`codegen::mpc::placed_side`): odd steps place the other foot.
+/// Lateral CoM offset from the walking line and its rate on the symmetric period-two LIPM gait
+/// with the feet alternately [`NOMINAL_STEP_WIDTH_M`]/2 either side of the line, `tau` after the
+/// start of a step on `stance` (later steps alternate). In stance on a foot at `f`, the LIPM
+/// orbit symmetric about mid-step and crossing the line at both step ends is
+/// `y = f (1 - cosh(w (s - T/2)) / cosh(w T/2))`, `s` the time into that step.
+fn lateral_orbit(stance: Side, tau: f64) -> [f64; 2] {
+    let t = mpc::STAND.step_period_s;
+    let w = mpc::STAND.omega2.sqrt();
+    let j = (tau / t + 1e-9).floor().max(0.0);
+    let s = tau - j * t;
+    let side = if (j as usize).is_multiple_of(2) {
+        stance
+    } else {
+        stance.other()
+    };
+    let f = match side {
+        Side::Left => NOMINAL_STEP_WIDTH_M / 2.0,
+        Side::Right => -NOMINAL_STEP_WIDTH_M / 2.0,
+    };
+    let c = (w * t / 2.0).cosh();
+    let a = w * (s - t / 2.0);
+    [f * (1.0 - a.cosh() / c), -f * w * a.sinh() / c]
+}
+
 fn places_left_foot(stance: Side, j: usize) -> bool {
     let placed = if j % 2 == 1 { stance.other() } else { stance };
     placed == Side::Left
@@ -711,4 +758,46 @@ pub enum PlannerError {
     #[error(transparent)]
     #[diagnostic(transparent)]
     Overrides(LocatedErrors),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The periodic-gait reference is a LIPM trajectory: `y'' = w^2 (y - f)` in every step (by
+    /// central differences; 1e-6 is their truncation error at h = 1e-4 s), zero offset at every
+    /// step boundary, and a velocity continuous across it (the sway does not jump at a
+    /// touchdown: 1e-6 across 2e-9 s). A left stance sways toward +y.
+    #[test]
+    fn lateral_orbit_is_a_continuous_lipm_gait() {
+        let t = mpc::STAND.step_period_s;
+        let w2 = mpc::STAND.omega2;
+        for stance in [Side::Left, Side::Right] {
+            let f0 = if stance == Side::Left { 0.5 } else { -0.5 } * NOMINAL_STEP_WIDTH_M;
+            assert!(lateral_orbit(stance, 0.5 * t)[0] * f0 > 0.0);
+            for j in 0..4 {
+                let tb = j as f64 * t;
+                assert!(lateral_orbit(stance, tb)[0].abs() < 1e-12);
+                if j > 0 {
+                    let (a, b) = (
+                        lateral_orbit(stance, tb - 1e-9),
+                        lateral_orbit(stance, tb + 1e-9),
+                    );
+                    assert!(
+                        (a[1] - b[1]).abs() < 1e-6,
+                        "velocity jumps at {tb}: {a:?} {b:?}"
+                    );
+                }
+                let f = if j % 2 == 0 { f0 } else { -f0 };
+                for s in [0.05, 0.2, 0.33] {
+                    let h = 1e-4;
+                    let y = |x: f64| lateral_orbit(stance, tb + x)[0];
+                    let acc = (y(s + h) - 2.0 * y(s) + y(s - h)) / (h * h);
+                    assert!((acc - w2 * (y(s) - f)).abs() < 1e-6, "{acc} at {}", tb + s);
+                    let vel = (y(s + h) - y(s - h)) / (2.0 * h);
+                    assert!((vel - lateral_orbit(stance, tb + s)[1]).abs() < 1e-6);
+                }
+            }
+        }
+    }
 }

@@ -36,6 +36,7 @@ struct RawMujoco {
     model: Option<Spanned<String>>,
     state: Option<Spanned<String>>,
     pelvis_height_m: Option<Spanned<f64>>,
+    mpc_velocity: Option<Spanned<String>>,
     #[serde(default)]
     push: Vec<Spanned<RawPush>>,
     sway: Option<Spanned<RawSway>>,
@@ -95,6 +96,7 @@ struct RawPlanner {
     return_hold_solves: Option<Spanned<i64>>,
     stepping: Option<Spanned<bool>>,
     return_to_stand: Option<Spanned<bool>>,
+    lateral_reference: Option<Spanned<String>>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -170,6 +172,29 @@ pub enum Linearization {
     CurrentCom,
 }
 
+/// The lateral CoM reference of the stepping MPC.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LateralReference {
+    /// The commanded path itself (paper): the reference asks for no lateral sway, so the MPC
+    /// narrows the steps to reduce it (measured on MuJoCo: feet 8-10 cm apart in place).
+    Line,
+    /// The commanded path plus the lateral sway of the periodic LIPM gait with the nominal step
+    /// width, in phase with the step clock: the reference is a gait the LIPM can keep.
+    PeriodicGait,
+}
+
+/// The horizontal velocity the full-body backend gives the MPCs as the LIPM state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcVelocity {
+    /// The whole-body CoM velocity (default).
+    Com,
+    /// The angular momentum about the point on the ground below the CoM, over `m H` (the ALIP
+    /// state): the CoM velocity plus the centroidal angular momentum's share, `L_com / (m H)`.
+    /// Gravity alone changes that momentum on a line foot, while the swing leg's motion moves
+    /// the CoM velocity but not it, so it is the quantity the pendulum model predicts.
+    AngularMomentum,
+}
+
 /// Which QP solver the MPCs use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SolverChoice {
@@ -215,6 +240,7 @@ pub struct MujocoOptions {
     pub pelvis_height_m: f64,
     pub pushes: Vec<Push>,
     pub sway: Option<Sway>,
+    pub mpc_velocity: MpcVelocity,
 }
 
 /// FACTS: pelvis height 0.9 m standing.
@@ -228,6 +254,7 @@ impl Default for MujocoOptions {
             pelvis_height_m: DEFAULT_PELVIS_HEIGHT_M,
             pushes: Vec::new(),
             sway: None,
+            mpc_velocity: MpcVelocity::Com,
         }
     }
 }
@@ -275,6 +302,8 @@ pub struct Scenario {
     /// `[planner] return_to_stand = false`: once stepping, keep stepping (the user's "step in
     /// place" command; the monitor still reports rho_input).
     pub allow_return_to_stand: bool,
+    /// `[planner] lateral_reference`: "line" (default) or "periodic_gait".
+    pub lateral_reference: LateralReference,
     /// `[mujoco]` options (defaults when absent; only used by backend `mujoco`).
     pub mujoco: MujocoOptions,
     /// Kept to locate errors found after parsing.
@@ -582,6 +611,7 @@ impl V<'_> {
         let mut return_hold_solves = 1;
         let mut allow_stepping = true;
         let mut allow_return_to_stand = true;
+        let mut lateral_reference = LateralReference::Line;
         if let Some(p) = &raw.planner {
             let p = p.get_ref();
             if let Some(st) = &p.stepping {
@@ -589,6 +619,20 @@ impl V<'_> {
             }
             if let Some(r) = &p.return_to_stand {
                 allow_return_to_stand = *r.get_ref();
+            }
+            if let Some(l) = &p.lateral_reference {
+                lateral_reference = match l.get_ref().as_str() {
+                    "line" => LateralReference::Line,
+                    "periodic_gait" => LateralReference::PeriodicGait,
+                    other => {
+                        self.err(
+                            l.span(),
+                            format!("unknown lateral_reference `{other}`"),
+                            "\"line\" (default) or \"periodic_gait\"",
+                        );
+                        LateralReference::Line
+                    }
+                };
             }
             if let Some(l) = &p.linearization {
                 linearization = match l.get_ref().as_str() {
@@ -667,6 +711,7 @@ impl V<'_> {
             return_hold_solves,
             allow_stepping,
             allow_return_to_stand,
+            lateral_reference,
             mujoco,
             source: self.src.clone(),
         }
@@ -688,6 +733,20 @@ impl V<'_> {
                         "\"estimated\" or \"ground_truth\"",
                     );
                     StateSource::Estimated
+                }
+            };
+        }
+        if let Some(mv) = &m.mpc_velocity {
+            o.mpc_velocity = match mv.get_ref().as_str() {
+                "com" => MpcVelocity::Com,
+                "angular_momentum" => MpcVelocity::AngularMomentum,
+                other => {
+                    self.err(
+                        mv.span(),
+                        format!("unknown mujoco.mpc_velocity `{other}`"),
+                        "\"com\" (default) or \"angular_momentum\"",
+                    );
+                    MpcVelocity::Com
                 }
             };
         }

@@ -20,6 +20,11 @@
 //! passes). At the step's end the foot's measured position becomes the new stance foot and the
 //! MPC replans at once. In single support the CoM is tracked along x only: the line-contact
 //! foot can move the CoP along itself (toe to heel) but not across.
+//!
+//! The MPC's LIPM state is the CoM position with, by default, the CoM velocity; with
+//! `[mujoco] mpc_velocity = "angular_momentum"` the ALIP velocity ([`alip_velocity`]), which
+//! carries the swinging leg's centroidal angular momentum. The OSC's CoM reference segment
+//! always starts from the CoM velocity (it is what the CoM task tracks).
 
 use crate::estimator::{Estimator, pelvis_pose};
 use crate::log::{Foothold, Mode, ObstacleInfo, RunLog, Side, TickRecord, WholeBodyRecord};
@@ -27,7 +32,7 @@ use crate::mujoco_sim::{CassieSim, FallKind, RenderView, SimError, default_scene
 use crate::obstacles;
 use crate::osc::{OscController, OscError, OscReference};
 use crate::planner::{Planner, PlannerError};
-use crate::scenario::{Scenario, StateSource, Sway};
+use crate::scenario::{MpcVelocity, Scenario, StateSource, Sway};
 use crate::summary::{Event, EventKind, RunResult, TouchdownCounts};
 use crate::swing::SwingTrajectory;
 use cassie_generated::cassie::{NQ, NV, Tick};
@@ -73,6 +78,44 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 fn com_state(t: &Tick, v: &[f64; NV]) -> ([f64; 3], [f64; 3]) {
     let vel = std::array::from_fn(|a| dot(&t.com_jac[a * NV..(a + 1) * NV], v));
     (t.com, vel)
+}
+
+/// Centroidal angular momentum (about the CoM, world) of a tick at velocity `v`. The first six
+/// rows of `M v` are the momentum conjugate to the root velocity: rows 0..3 the linear momentum
+/// (world), rows 3..6 the angular momentum about the root origin in the root frame (the root
+/// angular velocity is in the root frame). Armature sits on hinge rows only, so it does not
+/// enter.
+pub fn centroidal_angular_momentum(t: &Tick, v: &[f64; NV]) -> [f64; 3] {
+    let h: [f64; 6] = std::array::from_fn(|r| dot(&t.mass_matrix[r * NV..(r + 1) * NV], v));
+    let r = &t.pelvis_rot;
+    let l_o: [f64; 3] =
+        std::array::from_fn(|i| r[3 * i] * h[3] + r[3 * i + 1] * h[4] + r[3 * i + 2] * h[5]);
+    let d = sub(t.com, t.pelvis_pos);
+    let lin = [h[0], h[1], h[2]];
+    [
+        l_o[0] - (d[1] * lin[2] - d[2] * lin[1]),
+        l_o[1] - (d[2] * lin[0] - d[0] * lin[2]),
+        l_o[2] - (d[0] * lin[1] - d[1] * lin[0]),
+    ]
+}
+
+/// The ALIP velocity of a tick (see [`MpcVelocity::AngularMomentum`]): the angular momentum
+/// about the ground point below the CoM, `L = L_com + m H e_z x v_com`, over `m H`, as a
+/// horizontal velocity: `v + (L_com,y, -L_com,x) / (m H)`. `H` is the CoM height over the
+/// loaded feet's contact points (relative, so it holds on the estimate as on the true state).
+fn alip_velocity(t: &Tick, v: &[f64; NV], stance: [bool; 2]) -> [f64; 2] {
+    let (com, vel) = com_state(t, v);
+    let l = centroidal_angular_momentum(t, v);
+    let (mut z, mut n) = (0.0, 0.0);
+    for k in (0..2).filter(|&k| stance[k]) {
+        for p in foot_points(t, k) {
+            z += p[2];
+            n += 1.0;
+        }
+    }
+    let h = com[2] - if n > 0.0 { z / n } else { 0.0 };
+    let mh = cassie_generated::cassie::TOTAL_MASS * h.max(0.1);
+    [vel[0] + l[1] / mh, vel[1] - l[0] / mh]
 }
 
 /// Toe and heel of foot `k` (0 left, 1 right), world, from a tick (CONTACT_POINTS order).
@@ -230,6 +273,10 @@ pub fn run(
         };
         t_ctrl.evaluate(q, v);
         let (com_c, comv_c) = com_state(&t_ctrl, v);
+        let comv_mpc = match sc.mujoco.mpc_velocity {
+            MpcVelocity::Com => [comv_c[0], comv_c[1]],
+            MpcVelocity::AngularMomentum => alip_velocity(&t_ctrl, v, stance),
+        };
 
         // Touchdown (contact-driven swing, clock-driven step): a swing foot detected on the
         // ground before the step period ends joins the support at once (double support until
@@ -292,7 +339,7 @@ pub fn run(
             let paused = overdue_since.is_some() || landed_early.is_some();
             if (tick % MPC_EVERY_TICKS == 0 && !paused) || segment.is_none() || replan {
                 replan = false;
-                let o = planner.mpc_tick(t_s, [com_c[0], comv_c[0], com_c[1], comv_c[1]]);
+                let o = planner.mpc_tick(t_s, [com_c[0], comv_mpc[0], com_c[1], comv_mpc[1]]);
                 let new = &planner.solves[n_solves_seen..];
                 solve_time_us = Some(new.iter().map(|s| s.time_us).sum());
                 n_solves_seen = planner.solves.len();

@@ -142,27 +142,30 @@ fn steps_in_place_for_20_s_on_the_true_state() {
     );
 }
 
+/// Issue bound for walking: the mean velocity over the last 5 s within 10 % of the command's
+/// speed, on each axis (so no drift across the command either).
+fn assert_tracks_within_10_percent(s: &Summary, command: [f64; 2]) {
+    let vt = &s.velocity_tracking;
+    assert_eq!(vt.window_s, 5.0);
+    assert_eq!(vt.mean_command_mps, command);
+    let tol = 0.1 * command[0].hypot(command[1]);
+    for a in 0..2 {
+        assert!(
+            (vt.mean_velocity_mps[a] - command[a]).abs() < tol,
+            "mean velocity {:?} against {command:?}",
+            vt.mean_velocity_mps
+        );
+    }
+}
+
 #[test]
 fn walks_forward_at_1_5_m_s_within_10_percent() {
     let (r, s) = run_full("walk_forward");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
-    // Issue bound: mean velocity over the last 5 s within 10 % of the command (measured
-    // 1.48 m/s); and no drift sideways.
-    let vt = &s.velocity_tracking;
-    assert_eq!(vt.window_s, 5.0);
-    assert_eq!(vt.mean_command_mps, [1.5, 0.0]);
-    assert!(
-        (vt.mean_velocity_mps[0] - 1.5).abs() < 0.15,
-        "mean velocity {:?}",
-        vt.mean_velocity_mps
-    );
-    assert!(
-        vt.mean_velocity_mps[1].abs() < 0.15,
-        "{:?}",
-        vt.mean_velocity_mps
-    );
+    // Measured 1.48 m/s, lateral 0.006 m/s.
+    assert_tracks_within_10_percent(&s, [1.5, 0.0]);
     // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
     // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
     // CoM moves up to ~5 mm between 200 Hz solves.
@@ -177,6 +180,19 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
             x.t_s
         );
     }
+}
+
+#[test]
+fn walks_sideways_at_0_5_m_s_within_10_percent() {
+    // With the ALIP velocity and the periodic-gait lateral reference (see the scenario file;
+    // with the CoM velocity it overshoots to 0.6-1.0 m/s and falls at 8.2 s). Measured
+    // 0.541 m/s, forward drift 0.004 m/s.
+    let s = run("walk_sideways");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 9.99, "ended at {} s", s.simulated_s);
+    assert_tracks_within_10_percent(&s, [0.0, 0.5]);
+    assert_eq!(wb.touchdowns.undetected, 0, "{:?}", wb.touchdowns);
 }
 
 #[test]

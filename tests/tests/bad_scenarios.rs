@@ -226,6 +226,20 @@ const CASES: &[Case] = &[
         Some("\"previous_plan\" or \"current_com\""),
     ),
     case(
+        "unknown_lateral_reference",
+        29,
+        21,
+        "unknown lateral_reference `zigzag`",
+        Some("\"line\" (default) or \"periodic_gait\""),
+    ),
+    case(
+        "unknown_mpc_velocity",
+        13,
+        16,
+        "unknown mujoco.mpc_velocity `pelvis`",
+        Some("\"com\" (default) or \"angular_momentum\""),
+    ),
+    case(
         "switch_hold_zero",
         30,
         22,

@@ -684,6 +684,19 @@ fn check_a_matches_mujoco_with_the_reduced_inertials() {
             1e-15,
             "1",
         );
+        // Centroidal angular momentum (the runtime's ALIP velocity uses it) from the first six
+        // rows of the generated M v, against MuJoCo's subtree angular momentum of the pelvis
+        // (the whole robot about its CoM). Relative to |L| + 1 kg m^2/s; rounding only, as M.
+        let l_gen = runtime::whole_body::centroidal_angular_momentum(&t, &s.v);
+        sim.data.subtree_vel();
+        let l_mj = sim.data.subtree_angmom()[layout.pelvis];
+        rep.record(
+            "L_com |gen - mj subtree_angmom[pelvis]| / (|L| + 1)",
+            diff(&l_gen, &l_mj) / (l_mj.iter().map(|x| x * x).sum::<f64>().sqrt() + 1.0),
+            k,
+            1e-9,
+            "1",
+        );
         let gen_h = DVector::from_column_slice(&t.bias);
         let th = fs.t.transpose() * (&h_full + &m_full * &fs.tdot_v);
         let h_scale = th.amax();
