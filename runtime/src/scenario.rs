@@ -358,6 +358,25 @@ impl V<'_> {
             .push(self.src.error(span, msg.into(), Some(expected.into())));
     }
 
+    /// The option a string names, from `(name, value)` pairs; an unknown name is reported as
+    /// `unknown {what}` with `expected` as help, and gives the first option (the default).
+    fn choice<T: Copy>(
+        &mut self,
+        v: &Spanned<String>,
+        what: &str,
+        expected: &str,
+        options: &[(&str, T)],
+    ) -> T {
+        let name = v.get_ref().as_str();
+        match options.iter().find(|(n, _)| *n == name) {
+            Some(&(_, x)) => x,
+            None => {
+                self.err(v.span(), format!("unknown {what} `{name}`"), expected);
+                options[0].1
+            }
+        }
+    }
+
     fn num(&mut self, what: &str, v: &Spanned<f64>, lo: f64, hi: f64) -> f64 {
         let x = *v.get_ref();
         if !(x.is_finite() && x >= lo && x <= hi) {
@@ -388,33 +407,20 @@ impl V<'_> {
             self.err(raw.name.span(), "empty scenario name", "a non-empty name");
         }
         let duration_s = self.num("duration_s", &raw.duration_s, 0.01, 3600.0);
-        let backend = match raw.backend.get_ref().as_str() {
-            "lipm" => Backend::Lipm,
-            "mujoco" => Backend::Mujoco,
-            other => {
-                self.err(
-                    raw.backend.span(),
-                    format!("unknown backend `{other}`"),
-                    "\"lipm\" or \"mujoco\"",
-                );
-                Backend::Lipm
-            }
-        };
-        let start_mode = match raw
-            .start_mode
-            .as_ref()
-            .map(|s| (s.get_ref().as_str(), s.span()))
-        {
-            None | Some(("stand", _)) => StartMode::Stand,
-            Some(("step", _)) => StartMode::Step,
-            Some((other, span)) => {
-                self.err(
-                    span,
-                    format!("unknown start_mode `{other}`"),
-                    "\"stand\" or \"step\"",
-                );
-                StartMode::Stand
-            }
+        let backend = self.choice(
+            &raw.backend,
+            "backend",
+            "\"lipm\" or \"mujoco\"",
+            &[("lipm", Backend::Lipm), ("mujoco", Backend::Mujoco)],
+        );
+        let start_mode = match &raw.start_mode {
+            None => StartMode::Stand,
+            Some(m) => self.choice(
+                m,
+                "start_mode",
+                "\"stand\" or \"step\"",
+                &[("stand", StartMode::Stand), ("step", StartMode::Step)],
+            ),
         };
 
         let c = raw.command.get_ref();
@@ -621,46 +627,37 @@ impl V<'_> {
                 allow_return_to_stand = *r.get_ref();
             }
             if let Some(l) = &p.lateral_reference {
-                lateral_reference = match l.get_ref().as_str() {
-                    "line" => LateralReference::Line,
-                    "periodic_gait" => LateralReference::PeriodicGait,
-                    other => {
-                        self.err(
-                            l.span(),
-                            format!("unknown lateral_reference `{other}`"),
-                            "\"line\" (default) or \"periodic_gait\"",
-                        );
-                        LateralReference::Line
-                    }
-                };
+                lateral_reference = self.choice(
+                    l,
+                    "lateral_reference",
+                    "\"line\" (default) or \"periodic_gait\"",
+                    &[
+                        ("line", LateralReference::Line),
+                        ("periodic_gait", LateralReference::PeriodicGait),
+                    ],
+                );
             }
             if let Some(l) = &p.linearization {
-                linearization = match l.get_ref().as_str() {
-                    "previous_plan" => Linearization::PreviousPlan,
-                    "current_com" => Linearization::CurrentCom,
-                    other => {
-                        self.err(
-                            l.span(),
-                            format!("unknown linearization `{other}`"),
-                            "\"previous_plan\" or \"current_com\"",
-                        );
-                        Linearization::PreviousPlan
-                    }
-                };
+                linearization = self.choice(
+                    l,
+                    "linearization",
+                    "\"previous_plan\" or \"current_com\"",
+                    &[
+                        ("previous_plan", Linearization::PreviousPlan),
+                        ("current_com", Linearization::CurrentCom),
+                    ],
+                );
             }
             if let Some(l) = &p.solver {
-                solver = match l.get_ref().as_str() {
-                    "generated" => SolverChoice::Generated,
-                    "clarabel" => SolverChoice::Clarabel,
-                    other => {
-                        self.err(
-                            l.span(),
-                            format!("unknown solver `{other}`"),
-                            "\"generated\" (default) or \"clarabel\"",
-                        );
-                        SolverChoice::Generated
-                    }
-                };
+                solver = self.choice(
+                    l,
+                    "solver",
+                    "\"generated\" (default) or \"clarabel\"",
+                    &[
+                        ("generated", SolverChoice::Generated),
+                        ("clarabel", SolverChoice::Clarabel),
+                    ],
+                );
             }
             for (what, field, slot) in [
                 (
@@ -723,32 +720,26 @@ impl V<'_> {
             ..MujocoOptions::default()
         };
         if let Some(st) = &m.state {
-            o.state = match st.get_ref().as_str() {
-                "estimated" => StateSource::Estimated,
-                "ground_truth" => StateSource::GroundTruth,
-                other => {
-                    self.err(
-                        st.span(),
-                        format!("unknown mujoco.state `{other}`"),
-                        "\"estimated\" or \"ground_truth\"",
-                    );
-                    StateSource::Estimated
-                }
-            };
+            o.state = self.choice(
+                st,
+                "mujoco.state",
+                "\"estimated\" or \"ground_truth\"",
+                &[
+                    ("estimated", StateSource::Estimated),
+                    ("ground_truth", StateSource::GroundTruth),
+                ],
+            );
         }
         if let Some(mv) = &m.mpc_velocity {
-            o.mpc_velocity = match mv.get_ref().as_str() {
-                "com" => MpcVelocity::Com,
-                "angular_momentum" => MpcVelocity::AngularMomentum,
-                other => {
-                    self.err(
-                        mv.span(),
-                        format!("unknown mujoco.mpc_velocity `{other}`"),
-                        "\"com\" (default) or \"angular_momentum\"",
-                    );
-                    MpcVelocity::Com
-                }
-            };
+            o.mpc_velocity = self.choice(
+                mv,
+                "mujoco.mpc_velocity",
+                "\"com\" (default) or \"angular_momentum\"",
+                &[
+                    ("com", MpcVelocity::Com),
+                    ("angular_momentum", MpcVelocity::AngularMomentum),
+                ],
+            );
         }
         if let Some(h) = &m.pelvis_height_m {
             o.pelvis_height_m = self.num("mujoco.pelvis_height_m", h, 0.6, 1.05);
@@ -771,18 +762,12 @@ impl V<'_> {
         }
         if let Some(sw) = &m.sway {
             let sw = sw.get_ref();
-            let axis = match sw.axis.get_ref().as_str() {
-                "x" => 0,
-                "y" => 1,
-                other => {
-                    self.err(
-                        sw.axis.span(),
-                        format!("unknown mujoco.sway.axis `{other}`"),
-                        "\"x\" or \"y\"",
-                    );
-                    1
-                }
-            };
+            let axis = self.choice(
+                &sw.axis,
+                "mujoco.sway.axis",
+                "\"x\" or \"y\"",
+                &[("x", 0), ("y", 1)],
+            );
             o.sway = Some(Sway {
                 amplitude_m: self.num("mujoco.sway.amplitude_m", &sw.amplitude_m, 0.0, 0.1),
                 frequency_hz: self.num("mujoco.sway.frequency_hz", &sw.frequency_hz, 0.0, 3.0),
