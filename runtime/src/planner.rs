@@ -319,7 +319,7 @@ impl Planner {
         };
         let com = [x0[0], x0[2]];
         // Stepping with a periodic-gait reference: the line's reference plus the gait's sway
-        // at each node; the line through the current CoM is found by removing today's sway.
+        // at each node; the line itself passes through the current CoM less the current sway.
         let periodic = self.lateral_reference == LateralReference::PeriodicGait;
         let orbit_at = |k: usize| -> [f64; 2] {
             match gait {
@@ -691,8 +691,6 @@ impl Planner {
     }
 }
 
-/// Side of the foot placed by future step `j` (1-based) from a stance, as the generator
-/// orders steps (`codegen::mpc::placed_side`): odd steps place the other foot.
 /// Lateral CoM offset from the walking line and its rate on the symmetric period-two LIPM gait
 /// with the feet alternately [`NOMINAL_STEP_WIDTH_M`]/2 either side of the line, `tau` after the
 /// start of a step on `stance` (later steps alternate). In stance on a foot at `f`, the LIPM
@@ -717,6 +715,8 @@ fn lateral_orbit(stance: Side, tau: f64) -> [f64; 2] {
     [f * (1.0 - a.cosh() / c), -f * w * a.sinh() / c]
 }
 
+/// Side of the foot placed by future step `j` (1-based) from a stance, as the generator
+/// orders steps (`codegen::mpc::placed_side`): odd steps place the other foot.
 fn places_left_foot(stance: Side, j: usize) -> bool {
     let placed = if j % 2 == 1 { stance.other() } else { stance };
     placed == Side::Left
