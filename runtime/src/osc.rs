@@ -99,6 +99,9 @@ pub struct OscController {
     solver: Box<dyn QpSolver + Send>,
     values: QpValues,
     tick: Tick,
+    /// The state `tick` was last evaluated at: a repeated evaluation at the same state (the
+    /// backend reads the CoM and contact points before the OSC runs) is skipped.
+    tick_at: Option<([f64; NQ], [f64; NV])>,
     cmd: OscCommand,
     posture: [f64; osc::NJ],
     /// Time each foot last became stance (for the force ramp); None while in swing.
@@ -141,6 +144,7 @@ impl OscController {
             solver,
             values,
             tick,
+            tick_at: None,
             cmd,
             posture,
             loaded_since: [Some(f64::NEG_INFINITY); 2],
@@ -155,6 +159,21 @@ impl OscController {
     /// The QP values of the last tick (for recording and benchmarks).
     pub fn values(&self) -> &QpValues {
         &self.values
+    }
+
+    /// The generated dynamics at `(q, v)`, evaluated unless the last evaluation was at an equal
+    /// state: callers that need kinematics of the controller's state share the OSC's
+    /// evaluation instead of making their own (5 us each).
+    pub fn dynamics(&mut self, q: &[f64; NQ], v: &[f64; NV]) -> &Tick {
+        if self
+            .tick_at
+            .as_ref()
+            .is_none_or(|(q0, v0)| q0 != q || v0 != v)
+        {
+            self.tick.evaluate(q, v);
+            self.tick_at = Some((*q, *v));
+        }
+        &self.tick
     }
 
     /// One control tick at time `t_s` for state `(q, v)`. Never panics; see the module docs.
@@ -210,7 +229,7 @@ impl OscController {
 
     /// Fills and solves; `Some(iterations)` on success with finite torques.
     fn solve(&mut self, t_s: f64, q: &[f64; NQ], v: &[f64; NV], r: &OscReference) -> Option<u32> {
-        self.tick.evaluate(q, v);
+        self.dynamics(q, v);
         let t = &self.tick;
         let dot = |row: &[f64]| row.iter().zip(v).map(|(a, b)| a * b).sum::<f64>();
 
@@ -306,6 +325,26 @@ mod tests {
             t.pelvis_pos[2],
             0.0,
         )
+    }
+
+    /// The shared evaluation is never stale: after other states it is re-evaluated, and it is
+    /// exactly a fresh evaluation of the state asked for.
+    #[test]
+    fn dynamics_are_those_of_the_state_asked_for() {
+        let q0 = cassie_generated::cassie::KEYFRAME_Q;
+        let mut q1 = q0;
+        q1[7] += 0.1;
+        let v = [0.2; NV];
+        let mut c = OscController::new(SolverChoice::Generated, &q0).unwrap();
+        for q in [q0, q1, q1, q0] {
+            let mut fresh = Tick::new();
+            fresh.evaluate(&q, &v);
+            assert_eq!(c.dynamics(&q, &v), &fresh);
+        }
+        c.tick(0.0, &q1, &v, &reference(&q1));
+        let mut fresh = Tick::new();
+        fresh.evaluate(&q1, &v);
+        assert_eq!(c.dynamics(&q1, &v), &fresh);
     }
 
     #[test]

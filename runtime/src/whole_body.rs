@@ -207,20 +207,20 @@ pub fn run(
     let mut osc = OscController::new(sc.solver, &q0)?;
 
     // Where the feet and the CoM start (the planner's support and hold point).
-    let mut t_true = Tick::new();
-    t_true.evaluate(&q0, &v0);
+    let mut t_start = Tick::new();
+    t_start.evaluate(&q0, &v0);
     let foot = |k: usize| {
-        let p = &t_true.contact_pos;
+        let p = &t_start.contact_pos;
         [
             0.5 * (p[6 * k] + p[6 * k + 3]),
             0.5 * (p[6 * k + 1] + p[6 * k + 4]),
         ]
     };
     let feet = [foot(0), foot(1)];
-    let com0 = [t_true.com[0], t_true.com[1]];
+    let com0 = [t_start.com[0], t_start.com[1]];
     let mut planner = Planner::new(sc, com0, feet)?;
     let omega = cassie_generated::mpc::STAND.omega2.sqrt();
-    let z0 = t_true.pelvis_pos[2];
+    let z0 = t_start.pelvis_pos[2];
 
     let n_ticks = (sc.duration_s / CONTROL_DT_S).round() as usize;
     let mut records = Vec::with_capacity(n_ticks);
@@ -238,7 +238,6 @@ pub fn run(
     ];
     let mut events = Vec::new();
     let mut collided = vec![false; sc.obstacles.len()];
-    let mut t_ctrl = Tick::new();
     // LIPM reference segment: start time, start state [p, v] per axis, CoP.
     let mut segment: Option<(f64, [[f64; 2]; 2], [f64; 2])> = None;
     let mut mode = Mode::Stand;
@@ -271,11 +270,12 @@ pub fn run(
             StateSource::Estimated => (&qe, &ve),
             StateSource::GroundTruth => (&qt, &vt),
         };
-        t_ctrl.evaluate(q, v);
-        let (com_c, comv_c) = com_state(&t_ctrl, v);
+        // The OSC's evaluation at the controller's state, shared (it is reused by the OSC).
+        let t_ctrl = osc.dynamics(q, v);
+        let (com_c, comv_c) = com_state(t_ctrl, v);
         let comv_mpc = match sc.mujoco.mpc_velocity {
             MpcVelocity::Com => [comv_c[0], comv_c[1]],
-            MpcVelocity::AngularMomentum => alip_velocity(&t_ctrl, v, stance),
+            MpcVelocity::AngularMomentum => alip_velocity(t_ctrl, v, stance),
         };
 
         // Touchdown (contact-driven swing, clock-driven step): a swing foot detected on the
@@ -287,7 +287,7 @@ pub fn run(
         if let Some((side, _, _)) = &swing {
             let phase = planner.t_in_step / planner.step_period_s();
             let down =
-                phase >= TOUCHDOWN_EARLIEST_PHASE && swing_foot_down(&t_ctrl, v, side.index());
+                phase >= TOUCHDOWN_EARLIEST_PHASE && swing_foot_down(t_ctrl, v, side.index());
             let overdue_s = overdue_since.map_or(0.0, |t0| t_s - t0);
             if down && overdue_since.is_none() {
                 landed_early = Some(*side);
@@ -307,7 +307,7 @@ pub fn run(
             end_step = true;
         }
         if end_step && let Some((side, _planned)) = planner.touchdown() {
-            let pts = foot_points(&t_ctrl, side.index());
+            let pts = foot_points(t_ctrl, side.index());
             let landed = mid(pts[0], pts[1]);
             planner.feet[side.index()] = [landed[0], landed[1]];
             footholds.push(Foothold {
@@ -358,7 +358,7 @@ pub fn run(
                         _ => {
                             // Lift-off: the swing foot's centre and each point's offset from it.
                             let k = side.index();
-                            let pts = foot_points(&t_ctrl, k);
+                            let pts = foot_points(t_ctrl, k);
                             let c = mid(pts[0], pts[1]);
                             let t1 = t_s + (planner.step_period_s() - planner.t_in_step);
                             let traj = SwingTrajectory::new(
@@ -453,8 +453,8 @@ pub fn run(
         sim.push(push);
 
         // Log this tick (true state from the simulator).
-        t_true.evaluate(&qt, &vt);
-        let (com_t, comv_t) = com_state(&t_true, &vt);
+        // On the true state the OSC's evaluation is this one: no second evaluation.
+        let (com_t, comv_t) = com_state(osc.dynamics(&qt, &vt), &vt);
         // The pelvis pose is in q itself (the root coordinates): no dynamics evaluation needed.
         let (pose_t, vel_t) = (pelvis_pose(&qt), [vt[0], vt[1], vt[2]]);
         let (pose_e, vel_e) = (pelvis_pose(&qe), [ve[0], ve[1], ve[2]]);
