@@ -580,6 +580,20 @@ impl Planner {
         self.output()
     }
 
+    /// A run that starts stepping: fixes the first stance now, from the state at rest (the
+    /// cheaper first plan, as [`Self::mpc_tick`] would choose it), so a backend can shift the
+    /// CoM toward that foot before the other one lifts. `None` when not about to take a first
+    /// step, or when neither plan solves (the first MPC tick then chooses).
+    pub fn choose_first_stance_now(&mut self, t_s: f64, x0: [f64; 4]) -> Option<Side> {
+        if self.mode != Mode::Step || !self.choose_first_stance {
+            return None;
+        }
+        let (side, _) = self.cheaper_first_step(t_s, x0)?;
+        self.stance = side;
+        self.choose_first_stance = false;
+        Some(side)
+    }
+
     /// The stance side whose first stepping plan (phase 0) is cheaper, and that plan's solver.
     fn cheaper_first_step(&mut self, t_s: f64, x0: [f64; 4]) -> Option<(Side, usize)> {
         [Side::Left, Side::Right]

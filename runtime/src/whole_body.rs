@@ -57,6 +57,13 @@ pub const TOUCHDOWN_EARLIEST_PHASE: f64 = 0.6;
 pub const MAX_LATE_TOUCHDOWN_S: f64 = 0.1;
 /// CoM x/y task weights in single support (see the reference construction).
 pub const SINGLE_SUPPORT_COM_WEIGHT: [f64; 2] = [COM_WEIGHT[0], 0.0];
+/// Gait initiation: a run that starts stepping first shifts its weight in double support for
+/// this long, the CoM accelerating uniformly toward the first stance foot, and only then lifts
+/// the other foot. Lifting at once from rest put the CoM 13 cm beside the lone stance foot: it
+/// fell toward the swing side at 0.87 m/s and the first step had to land 0.3 m out.
+pub const GAIT_INITIATION_S: f64 = 0.3;
+/// CoM speed toward the first stance foot at the end of the weight shift, m/s.
+pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 
@@ -240,7 +247,9 @@ pub fn run(
     let mut collided = vec![false; sc.obstacles.len()];
     // LIPM reference segment: start time, start state [p, v] per axis, CoP.
     let mut segment: Option<(f64, [[f64; 2]; 2], [f64; 2])> = None;
-    let mut mode = Mode::Stand;
+    // The planner's: a run that starts stepping is stepping from the first tick (its weight shift
+    // included).
+    let mut mode = planner.mode;
     let mut rho = 0.0;
     let mut n_solves_seen = 0;
     let mut robot_image = None;
@@ -257,6 +266,15 @@ pub fn run(
     // The swing foot detected on the ground before the step period ended (double support).
     let mut landed_early: Option<Side> = None;
     let mut touchdowns = TouchdownCounts::default();
+    // Gait initiation (see GAIT_INITIATION_S): the lateral direction toward the first stance
+    // foot, while the weight shift lasts.
+    let initiation = if sc.mujoco.sway.is_none() {
+        planner
+            .choose_first_stance_now(0.0, [com0[0], 0.0, com0[1], 0.0])
+            .map(|side| (feet[side.index()][1] - com0[1]).signum())
+    } else {
+        None
+    };
 
     for tick in 0..n_ticks {
         let t_s = tick as f64 * CONTROL_DT_S;
@@ -327,7 +345,21 @@ pub fn run(
 
         // Reference: sway, or the standing MPC's CoP through the LIPM.
         let mut solve_time_us = None;
-        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(sw) = &sc.mujoco.sway {
+        let initiating = initiation.is_some() && t_s < GAIT_INITIATION_S;
+        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(dir) = initiation
+            && initiating
+        {
+            // Reported CoP: the LIPM's for this acceleration, `p - a / w^2` (toward the swing
+            // foot, pushing the CoM toward the stance foot).
+            let a = dir * GAIT_INITIATION_SPEED_MPS / GAIT_INITIATION_S;
+            let p = [com0[0], com0[1] + 0.5 * a * t_s * t_s];
+            (
+                p,
+                [0.0, a * t_s],
+                [0.0, a],
+                [p[0], p[1] - a / (omega * omega)],
+            )
+        } else if let Some(sw) = &sc.mujoco.sway {
             let (p, vel, acc) = sway_reference(sw, com0, t_s);
             (p, vel, acc, [f64::NAN; 2])
         } else {
@@ -514,7 +546,10 @@ pub fn run(
         });
 
         sim.step_ms(&out.tau);
-        planner.advance_clock_until_touchdown(CONTROL_DT_S);
+        // The step clock starts with the first step, after the weight shift.
+        if !initiating {
+            planner.advance_clock_until_touchdown(CONTROL_DT_S);
+        }
         if let Some((at, path)) = snapshot
             && robot_image.is_none()
             && t_s + CONTROL_DT_S >= at.min(sc.duration_s - CONTROL_DT_S)

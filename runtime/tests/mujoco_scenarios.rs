@@ -164,7 +164,7 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
-    // Measured 1.48 m/s, lateral 0.006 m/s.
+    // Measured 1.48 m/s, lateral -0.012 m/s.
     assert_tracks_within_10_percent(&s, [1.5, 0.0]);
     // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
     // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
@@ -186,7 +186,7 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
 fn walks_sideways_at_0_5_m_s_within_10_percent() {
     // With the ALIP velocity and the periodic-gait lateral reference (see the scenario file;
     // with the CoM velocity it overshoots to 0.6-1.0 m/s and falls at 8.2 s). Measured
-    // 0.541 m/s, forward drift 0.004 m/s.
+    // 0.500 m/s, forward drift -0.005 m/s.
     let s = run("walk_sideways");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
@@ -201,7 +201,7 @@ fn passes_beside_a_static_obstacle_at_1_m_s() {
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 9.99, "ended at {} s", s.simulated_s);
-    // Clear of the 0.3 m body (measured 0.39 m), beside it, not stopped in front of it.
+    // Clear of the 0.3 m body (measured 0.27 m), beside it, not stopped in front of it.
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.2, "min clearance {clearance} m");
     let last = r.log.records.last().expect("records");
@@ -218,7 +218,7 @@ fn passes_beside_a_static_obstacle_at_1_m_s() {
         .map(|x| (x.com_in_world[1] - 0.05).abs())
         .fold(f64::INFINITY, f64::min);
     assert!(side > 0.5, "passed {side} m beside the obstacle centre");
-    // Speed recovers after the obstacle: last 5 s within 10 % of 1 m/s (measured 0.99).
+    // Speed recovers after the obstacle: last 5 s within 10 % of 1 m/s (measured 0.98).
     let v = s.velocity_tracking.mean_velocity_mps[0];
     assert!((v - 1.0).abs() < 0.1, "mean velocity {v}");
 }
