@@ -166,6 +166,19 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
     // Measured 1.48 m/s, lateral -0.012 m/s.
     assert_tracks_within_10_percent(&s, [1.5, 0.0]);
+    // Gait initiation: the weight shift before the first lift-off keeps the start from falling
+    // sideways (measured 0.32 m/s at most in the first second; 0.76 without the shift).
+    let vy_start = r
+        .log
+        .records
+        .iter()
+        .take_while(|x| x.t_s < 1.0)
+        .map(|x| x.com_vel_in_world[1].abs())
+        .fold(0.0, f64::max);
+    assert!(
+        vy_start < 0.5,
+        "lateral CoM speed {vy_start} m/s at the start"
+    );
     // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
     // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
     // CoM moves up to ~5 mm between 200 Hz solves.
