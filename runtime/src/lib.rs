@@ -11,6 +11,7 @@ pub mod planner;
 pub mod report;
 pub mod scenario;
 pub mod summary;
+pub mod sweep;
 pub mod swing;
 pub mod whole_body;
 

@@ -1,5 +1,6 @@
 //! `cassie-avoid run <scenario.toml> --out <dir>`: runs a scenario, writes a per-tick log
-//! (`log.csv`), `summary.json` and PNG plots.
+//! (`log.csv`), `summary.json` and PNG plots. `cassie-avoid sweep <scenario.toml>`: runs it and
+//! nearby variants ([`runtime::sweep`]) and prints their outcomes side by side.
 
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -39,27 +40,37 @@ enum Cmd {
         #[arg(long, value_name = "T_S")]
         robot_image: Option<f64>,
     },
+    /// Run a scenario and nearby variants (other QP solver, pelvis 5 cm lower and higher, the
+    /// other state source, 30 % longer) and print whether each ends as the scenario does.
+    Sweep {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+    },
 }
 
 /// Runs shorter than this (simulated seconds) get no progress bar.
 const PROGRESS_MIN_S: f64 = 3.0;
 
+fn report(e: &dyn miette::Diagnostic) {
+    let mut s = String::new();
+    let h = miette::GraphicalReportHandler::new();
+    if h.render_report(&mut s, e).is_err() {
+        s = e.to_string();
+    }
+    eprintln!("{s}");
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let Cmd::Run {
-        scenario,
-        out,
-        no_plots,
-        quiet,
-        robot_image,
-    } = cli.command;
-    let report = |e: &dyn miette::Diagnostic| {
-        let mut s = String::new();
-        let h = miette::GraphicalReportHandler::new();
-        if h.render_report(&mut s, e).is_err() {
-            s = e.to_string();
-        }
-        eprintln!("{s}");
+    let (scenario, out, no_plots, quiet, robot_image) = match cli.command {
+        Cmd::Run {
+            scenario,
+            out,
+            no_plots,
+            quiet,
+            robot_image,
+        } => (scenario, out, no_plots, quiet, robot_image),
+        Cmd::Sweep { scenario } => return sweep(&scenario),
     };
     let sc = match Scenario::load(&scenario) {
         Ok(sc) => sc,
@@ -138,5 +149,53 @@ fn main() -> ExitCode {
             report(&e);
             ExitCode::FAILURE
         }
+    }
+}
+
+/// `cassie-avoid sweep`: each variant's row is printed as soon as it has run (a sweep of a
+/// MuJoCo scenario takes several times its duration).
+fn sweep(path: &std::path::Path) -> ExitCode {
+    let sc = match Scenario::load(path) {
+        Ok(sc) => sc,
+        Err(e) => {
+            report(&e);
+            return ExitCode::from(2);
+        }
+    };
+    let mut stdout = std::io::stdout().lock();
+    let _ = writeln!(stdout, "{}: sweep", sc.name);
+    let _ = writeln!(stdout, "{}", runtime::sweep::HEADER);
+    let mut nominal = None;
+    let mut others = Vec::new();
+    for v in runtime::sweep::variants(&sc) {
+        let outcome = match runtime::simulate(&v.scenario, |_| {}) {
+            Ok((_, s)) => {
+                let _ = writeln!(stdout, "{}", runtime::sweep::row(&v.name, &s));
+                Some(s.outcome)
+            }
+            Err(e) => {
+                let _ = writeln!(stdout, "{:<29} error: {e}", v.name);
+                None
+            }
+        };
+        let _ = stdout.flush();
+        if v.name == "nominal" {
+            nominal = outcome;
+        } else {
+            others.push(outcome);
+        }
+    }
+    match nominal {
+        Some(n) => {
+            let k = runtime::sweep::agreeing(n, &others);
+            let _ = writeln!(
+                stdout,
+                "{k} of {} variants end as the nominal run does ({})",
+                others.len(),
+                n.code()
+            );
+            ExitCode::SUCCESS
+        }
+        None => ExitCode::FAILURE,
     }
 }

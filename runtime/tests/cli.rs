@@ -362,3 +362,43 @@ fn usage_errors_exit_2() {
         assert!(!out.stderr.is_empty(), "{args:?}: no message");
     }
 }
+
+/// `sweep` prints one row per variant (nominal first) and how many end as the nominal does; a
+/// quiet stand ends `S1` in every variant. A bad file exits 2 with the located message.
+#[test]
+fn sweep_tabulates_the_variants_of_a_scenario() {
+    let dir = temp_dir("sweep");
+    let scenario = dir.join("quiet.toml");
+    std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
+    let out = run(&["sweep".as_ref(), scenario.as_os_str()]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = text(&out.stdout);
+    let rows: Vec<&str> = stdout.lines().skip(2).collect();
+    let names = [
+        "nominal",
+        "solver clarabel",
+        "linearization current_com",
+        "duration 2.6 s",
+    ];
+    assert_eq!(rows.len(), names.len() + 1, "{stdout}");
+    for (row, name) in rows.iter().zip(names) {
+        assert!(row.starts_with(name), "row `{row}` is not `{name}`");
+        assert!(row.contains(" S1 "), "{row}");
+    }
+    assert_eq!(
+        rows[names.len()],
+        "3 of 3 variants end as the nominal run does (S1)"
+    );
+
+    let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
+    let out = run(&["sweep".as_ref(), fixture.as_os_str()]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(
+        text(&out.stderr).contains("danger_radius is smaller than radius"),
+        "{}",
+        describe(&out)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
