@@ -21,6 +21,10 @@
 //! MPC replans at once. In single support the CoM is tracked along x only: the line-contact
 //! foot can move the CoP along itself (toe to heel) but not across.
 //!
+//! A run that starts stepping begins with a weight shift in double support
+//! ([`GAIT_INITIATION_S`]) toward the first stance foot, which the planner fixes at rest; the
+//! step clock starts after it.
+//!
 //! The MPC's LIPM state is the CoM position with, by default, the CoM velocity; with
 //! `[mujoco] mpc_velocity = "angular_momentum"` the ALIP velocity ([`alip_velocity`]), which
 //! carries the swinging leg's centroidal angular momentum. The OSC's CoM reference segment
@@ -60,7 +64,7 @@ pub const SINGLE_SUPPORT_COM_WEIGHT: [f64; 2] = [COM_WEIGHT[0], 0.0];
 /// Gait initiation: a run that starts stepping first shifts its weight in double support for
 /// this long, the CoM accelerating uniformly toward the first stance foot, and only then lifts
 /// the other foot. Lifting at once from rest put the CoM 13 cm beside the lone stance foot: it
-/// fell toward the swing side at 0.87 m/s and the first step had to land 0.3 m out.
+/// fell toward the swing side at up to 0.76 m/s and the first step had to land 0.3 m out.
 pub const GAIT_INITIATION_S: f64 = 0.3;
 /// CoM speed toward the first stance foot at the end of the weight shift, m/s.
 pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
