@@ -167,7 +167,8 @@ fn sweep(path: &std::path::Path) -> ExitCode {
     let _ = writeln!(stdout, "{}", runtime::sweep::HEADER);
     let mut nominal = None;
     let mut others = Vec::new();
-    for v in runtime::sweep::variants(&sc) {
+    // variants() puts the nominal scenario first.
+    for (i, v) in runtime::sweep::variants(&sc).into_iter().enumerate() {
         let outcome = match runtime::simulate(&v.scenario, |_| {}) {
             Ok((_, s)) => {
                 let _ = writeln!(stdout, "{}", runtime::sweep::row(&v.name, &s));
@@ -179,7 +180,7 @@ fn sweep(path: &std::path::Path) -> ExitCode {
             }
         };
         let _ = stdout.flush();
-        if v.name == "nominal" {
+        if i == 0 {
             nominal = outcome;
         } else {
             others.push(outcome);

@@ -715,14 +715,11 @@ fn lateral_orbit(stance: Side, tau: f64) -> [f64; 2] {
     let w = mpc::STAND.omega2.sqrt();
     let j = (tau / t + 1e-9).floor().max(0.0);
     let s = tau - j * t;
-    let side = if (j as usize).is_multiple_of(2) {
-        stance
+    // Step j stands on the foot that future step j placed.
+    let f = if places_left_foot(stance, j as usize) {
+        NOMINAL_STEP_WIDTH_M / 2.0
     } else {
-        stance.other()
-    };
-    let f = match side {
-        Side::Left => NOMINAL_STEP_WIDTH_M / 2.0,
-        Side::Right => -NOMINAL_STEP_WIDTH_M / 2.0,
+        -NOMINAL_STEP_WIDTH_M / 2.0
     };
     let c = (w * t / 2.0).cosh();
     let a = w * (s - t / 2.0);

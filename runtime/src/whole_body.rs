@@ -295,10 +295,6 @@ pub fn run(
         // The OSC's evaluation at the controller's state, shared (it is reused by the OSC).
         let t_ctrl = osc.dynamics(q, v);
         let (com_c, comv_c) = com_state(t_ctrl, v);
-        let comv_mpc = match sc.mujoco.mpc_velocity {
-            MpcVelocity::Com => [comv_c[0], comv_c[1]],
-            MpcVelocity::AngularMomentum => alip_velocity(t_ctrl, v, stance),
-        };
 
         // Touchdown (contact-driven swing, clock-driven step): a swing foot detected on the
         // ground before the step period ends joins the support at once (double support until
@@ -375,6 +371,11 @@ pub fn run(
             let paused = overdue_since.is_some() || landed_early.is_some();
             if (tick % MPC_EVERY_TICKS == 0 && !paused) || segment.is_none() || replan {
                 replan = false;
+                // The LIPM state's velocity (only MPC ticks need it).
+                let comv_mpc = match sc.mujoco.mpc_velocity {
+                    MpcVelocity::Com => [comv_c[0], comv_c[1]],
+                    MpcVelocity::AngularMomentum => alip_velocity(t_ctrl, v, stance),
+                };
                 let o = planner.mpc_tick(t_s, [com_c[0], comv_mpc[0], com_c[1], comv_mpc[1]]);
                 let new = &planner.solves[n_solves_seen..];
                 solve_time_us = Some(new.iter().map(|s| s.time_us).sum());
