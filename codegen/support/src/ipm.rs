@@ -350,6 +350,15 @@ pub trait QpSolver {
     fn x(&self) -> &[f64];
     /// Multipliers of `A x + s = b` of the last solve.
     fn z(&self) -> &[f64];
+    /// The next QP is the last one's horizon advanced by one node: a hint for solvers whose
+    /// warm start is index-aligned ([`crate::ActiveSetSolver::shift_horizon`]); the others
+    /// ignore it.
+    fn shift_horizon(&mut self) {}
+    /// Whether the last solve's result came from a fallback method (the active-set solver's
+    /// interior-point fallback); false for single-method solvers.
+    fn fell_back(&self) -> bool {
+        false
+    }
 }
 
 impl QpSolver for ClarabelQp {
@@ -641,7 +650,7 @@ fn max_abs(m: f64, x: f64) -> f64 {
     if a > m { a } else { m }
 }
 
-fn inf_norm(v: &[f64]) -> f64 {
+pub(crate) fn inf_norm(v: &[f64]) -> f64 {
     v.iter().fold(0.0, |m, x| m.max(x.abs()))
 }
 
@@ -665,7 +674,7 @@ fn scaled_norm(v: &[f64], w: &[f64]) -> f64 {
 }
 
 /// `a'b`, in four independent partial sums (see [`scaled_norm`]).
-fn dot(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     let n = a.len().min(b.len());
     let (a, b) = (&a[..n], &b[..n]);
     let mut acc = [0.0f64; 4];
@@ -684,7 +693,7 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
 
 /// `y = P x` with `P` symmetric, stored as its upper triangle (rows ascending, so a column's
 /// diagonal entry is its last).
-fn sym_mul(s: &QpStructure, p: &[f64], x: &[f64], y: &mut [f64]) {
+pub(crate) fn sym_mul(s: &QpStructure, p: &[f64], x: &[f64], y: &mut [f64]) {
     y.fill(0.0);
     for c in 0..s.n {
         let xc = x[c];

@@ -1,0 +1,692 @@
+//! A primal-dual active-set QP solver over the interior-point solver's generation-time KKT
+//! tables, with that interior-point solver as its fallback.
+//!
+//! Problem: as [`crate::ipm`], `min 0.5 x'Px + q'x  s.t.  A x + s = b`, `s = 0` on the first
+//! `n_eq` rows and `s >= 0` on the others.
+//!
+//! # Method
+//! For a working set `W` (every equality row and the inequality rows guessed active), the
+//! equality-constrained QP `min 0.5 x'Px + q'x  s.t.  A_W x = b_W` is one solve with the fixed
+//! pattern of the generated KKT tables: `[[P + reg I, A_W'], [A_W, -reg I]]`. A row outside `W`
+//! keeps its place in the pattern with its entries of `A` set to zero and `-1` on the diagonal,
+//! so it decouples and its multiplier is exactly zero; no symbolic work is redone. Iterative
+//! refinement against the unregularised matrix removes the `reg` perturbation.
+//!
+//! The working set is then updated as in the primal-dual active-set method (Hintermüller, Ito
+//! and Kunisch, SIAM J. Optim. 13(3), 2002): rows of `W` with a negative multiplier leave, rows
+//! outside `W` that the solution violates enter, all at once. When nothing changes the point
+//! satisfies the KKT conditions up to the KKT solve's accuracy; it is accepted only after
+//! Clarabel's termination criteria hold on the original data (relative primal and dual
+//! residuals and the gap, the tolerances of [`IpmSettings`]).
+//!
+//! The method needs no step lengths and converges in a few iterations when the working set is
+//! nearly right, which is the case between consecutive MPC QPs of a closed loop: most warm
+//! solves are a single factorisation. It can cycle on problems far from that, and it cannot
+//! certify infeasibility. So a solve that has not passed the check after
+//! [`ActiveSetSettings::max_iter`] factorisations (or whose factorisation fails) is handed to
+//! the interior-point solver, which returns the outcome, infeasibility included, and whose
+//! solution (rows with `z > s`) seeds the next working set. The active set changes the cost of
+//! a solve, never its outcome class.
+//!
+//! # Start
+//! Warm (the default of the runtime): the working set of the last usable solve. Cold: the
+//! equality rows alone.
+//!
+//! The solve allocates nothing: every buffer is sized in [`ActiveSetSolver::new`].
+
+// Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
+#![allow(clippy::needless_range_loop)]
+
+use crate::clarabel_backend::{Limits, SolveError, SolveInfo, SolveStatus};
+use crate::ipm::{IpmSettings, IpmSolver, KktTables, QpSolver, dot, inf_norm, sym_mul};
+use crate::ldl::Ldl;
+use crate::qp::{QpStructure, QpValues};
+use std::time::Instant;
+
+/// Settings of the active-set phase; the fallback has its own [`IpmSettings`].
+#[derive(Debug, Clone, Copy)]
+pub struct ActiveSetSettings {
+    /// Factorisations (working sets tried) before the interior-point fallback.
+    pub max_iter: u32,
+    /// Start from the last usable solve's working set.
+    pub warm_start: bool,
+    /// Static regularisation of the KKT diagonal, relative to `max(1, max |P_ii|)`.
+    pub reg: f64,
+    /// Refinement steps per KKT solve, and their stop rule, per block of the residual:
+    /// stationarity `<= abstol + reltol max(1, |q|)`, constraints `<= abstol + reltol max(1, |b|)`.
+    pub refine_max_iter: u32,
+    pub refine_reltol: f64,
+    pub refine_abstol: f64,
+    /// A multiplier below `-tol_active max(1, |q|)` makes a row leave the working set; a slack
+    /// below `-tol_active max(1, |b|)` makes it enter. Smaller violations are rounded to zero
+    /// in the returned point (and must still pass the termination check).
+    pub tol_active: f64,
+    /// Termination criteria (Clarabel's, on the original data).
+    pub tol_feas: f64,
+    pub tol_gap_abs: f64,
+    pub tol_gap_rel: f64,
+    /// Wall-time budget of a whole solve, fallback included.
+    pub time_limit_s: f64,
+}
+
+impl Default for ActiveSetSettings {
+    fn default() -> Self {
+        let ipm = IpmSettings::default();
+        Self {
+            max_iter: 10,
+            warm_start: false,
+            reg: 1e-15,
+            refine_max_iter: 4,
+            refine_reltol: 1e-12,
+            refine_abstol: 1e-12,
+            tol_active: 1e-11,
+            tol_feas: ipm.tol_feas,
+            tol_gap_abs: ipm.tol_gap_abs,
+            tol_gap_rel: ipm.tol_gap_rel,
+            time_limit_s: ipm.time_limit_s,
+        }
+    }
+}
+
+/// How the last solve ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum ActiveSetPath {
+    /// No solve yet.
+    #[default]
+    None,
+    /// Solved by the active-set iteration.
+    ActiveSet,
+    /// Handed to the interior-point solver.
+    Fallback,
+}
+
+/// Details of the last solve beyond [`SolveInfo`].
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ActiveSetStats {
+    pub path: ActiveSetPath,
+    /// Working sets tried (one factorisation each).
+    pub factorizations: u32,
+    pub refine_steps: u32,
+    /// Rows that entered or left the working set.
+    pub changes: u32,
+    /// Whether the iteration started from the previous working set.
+    pub warm_started: bool,
+    /// Iterations of the interior-point fallback (0 without one).
+    pub fallback_iterations: u32,
+    /// Size of the final working set (equality rows included).
+    pub active_rows: u32,
+}
+
+/// The active-set solver of one structure, with its interior-point fallback.
+#[derive(Debug)]
+pub struct ActiveSetSolver {
+    structure: &'static QpStructure,
+    tables: &'static KktTables,
+    settings: ActiveSetSettings,
+    ipm: IpmSolver,
+    ldl: Ldl,
+    /// Off-diagonal KKT values of this solve with every row of `A` (`off_full`), and with the
+    /// rows outside the working set zeroed (`off`, what is factored).
+    off_full: Vec<f64>,
+    off: Vec<f64>,
+    /// Index into `off` of each stored entry of `A`.
+    a_off: Vec<usize>,
+    /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`.
+    row_ptr: Vec<usize>,
+    row_ent: Vec<usize>,
+    p_diag: Vec<f64>,
+    diag: Vec<f64>,
+    rhs: Vec<f64>,
+    sol: Vec<f64>,
+    res: Vec<f64>,
+    px: Vec<f64>,
+    ax: Vec<f64>,
+    atz: Vec<f64>,
+    x: Vec<f64>,
+    z: Vec<f64>,
+    s: Vec<f64>,
+    active: Vec<bool>,
+    /// Row each row takes its working-set membership from on a horizon shift (itself when it
+    /// has no successor), and the scratch copy that shift reads.
+    shift_src: Vec<usize>,
+    shifted: Vec<bool>,
+    /// `active` came from a usable solve and can seed the next one.
+    warm_available: bool,
+    stats: ActiveSetStats,
+}
+
+impl From<Limits> for ActiveSetSettings {
+    /// The time budget and tolerance of the Clarabel backend's limits (its iteration cap
+    /// bounds the fallback: an active-set iteration is a different unit).
+    fn from(l: Limits) -> Self {
+        Self {
+            time_limit_s: l.time_limit_s,
+            tol_feas: l.tol,
+            tol_gap_abs: l.tol,
+            tol_gap_rel: l.tol,
+            ..Self::default()
+        }
+    }
+}
+
+impl ActiveSetSolver {
+    /// A solver with the time budget and tolerance of `limits` for both phases (the arguments
+    /// of [`crate::ClarabelQp::new`], so callers can switch between the two).
+    pub fn with_limits(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+        limits: Limits,
+    ) -> Result<Self, SolveError> {
+        Self::with_settings(structure, tables, limits.into(), limits.into())
+    }
+
+    pub fn with_settings(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+        settings: ActiveSetSettings,
+        fallback: IpmSettings,
+    ) -> Result<Self, SolveError> {
+        // Validates the structure and the tables.
+        let ipm = IpmSolver::with_settings(structure, tables, fallback)?;
+        let s = structure;
+        let (n, m, nk) = (s.n, s.m, tables.n_kkt());
+        let ldl = Ldl::new(&tables.ldl)
+            .map_err(|reason| SolveError::BadStructure { qp: s.name, reason })?;
+        let n_off = tables.ldl.nnz_k() - nk;
+        let a_off: Vec<usize> = tables.a_map.iter().map(|&p| p - nk).collect();
+        let mut row_ptr = vec![0usize; m + 1];
+        for &r in s.a_rowval {
+            row_ptr[r + 1] += 1;
+        }
+        for r in 0..m {
+            row_ptr[r + 1] += row_ptr[r];
+        }
+        let mut fill = row_ptr.clone();
+        let mut row_ent = vec![0usize; s.a_nnz()];
+        for (e, &r) in s.a_rowval.iter().enumerate() {
+            row_ent[fill[r]] = e;
+            fill[r] += 1;
+        }
+        let mut active = vec![false; m];
+        active[..s.n_eq].fill(true);
+        let shift_src = horizon_shift_map(s.row_names);
+        Ok(Self {
+            structure,
+            tables,
+            settings,
+            ipm,
+            ldl,
+            off_full: vec![0.0; n_off],
+            off: vec![0.0; n_off],
+            a_off,
+            row_ptr,
+            row_ent,
+            p_diag: vec![0.0; n],
+            diag: vec![0.0; nk],
+            rhs: vec![0.0; nk],
+            sol: vec![0.0; nk],
+            res: vec![0.0; nk],
+            px: vec![0.0; n],
+            ax: vec![0.0; m],
+            atz: vec![0.0; n],
+            x: vec![0.0; n],
+            z: vec![0.0; m],
+            s: vec![0.0; m],
+            active,
+            shift_src,
+            shifted: vec![false; m],
+            warm_available: false,
+            stats: ActiveSetStats::default(),
+        })
+    }
+
+    pub fn structure(&self) -> &'static QpStructure {
+        self.structure
+    }
+
+    pub fn settings(&self) -> &ActiveSetSettings {
+        &self.settings
+    }
+
+    pub fn set_settings(&mut self, settings: ActiveSetSettings) {
+        self.settings = settings;
+    }
+
+    /// The interior-point fallback (its settings and the details of its last solve).
+    pub fn fallback(&self) -> &IpmSolver {
+        &self.ipm
+    }
+
+    pub fn set_fallback_settings(&mut self, settings: IpmSettings) {
+        self.ipm.set_settings(settings);
+    }
+
+    /// Primal solution (or, after an infeasible fallback, certificate) of the last solve.
+    pub fn x(&self) -> &[f64] {
+        &self.x
+    }
+
+    /// Multipliers of `A x + s = b` of the last solve.
+    pub fn z(&self) -> &[f64] {
+        &self.z
+    }
+
+    /// Slacks of the last solve.
+    pub fn s(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Whether row `r` is in the working set the next warm solve starts from.
+    pub fn is_active(&self, r: usize) -> bool {
+        self.active[r]
+    }
+
+    /// Tells the solver that the next QP's horizon is the previous one's advanced by one node
+    /// (an MPC whose nodes lie on a fixed time grid, when now passes a grid point): every
+    /// inequality row named `…[k]` takes the working-set membership of its `…[k + 1]`
+    /// counterpart (the last node keeps its own). Without it such a solve starts from a set
+    /// that is wrong on almost every node, and the active-set iteration diverges.
+    pub fn shift_horizon(&mut self) {
+        if !self.warm_available {
+            return;
+        }
+        let n_eq = self.structure.n_eq;
+        self.shifted.copy_from_slice(&self.active);
+        for r in n_eq..self.structure.m {
+            self.active[r] = self.shifted[self.shift_src[r]];
+        }
+    }
+
+    pub fn stats(&self) -> &ActiveSetStats {
+        &self.stats
+    }
+
+    /// Spec constraints carrying the infeasibility certificate of the last solve. Allocates.
+    pub fn infeasible_constraints(&self) -> Vec<&'static str> {
+        self.structure.constraints_in_certificate(self.z())
+    }
+
+    /// Solves the QP with these values. Allocates nothing.
+    pub fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        let s = self.structure;
+        let qp = s.name;
+        if values.p.len() != s.p_nnz()
+            || values.q.len() != s.n
+            || values.a.len() != s.a_nnz()
+            || values.b.len() != s.m
+        {
+            return Err(SolveError::BadStructure {
+                qp,
+                reason: String::from("values do not match the structure's dimensions"),
+            });
+        }
+        if !values.all_finite() {
+            return Err(SolveError::NonFinite {
+                qp,
+                what: "QP data",
+            });
+        }
+        let start = Instant::now();
+        let warm = self.settings.warm_start && self.warm_available;
+        if !warm {
+            self.active[..s.n_eq].fill(true);
+            self.active[s.n_eq..].fill(false);
+        }
+        self.stats = ActiveSetStats {
+            warm_started: warm,
+            ..ActiveSetStats::default()
+        };
+        if let Some(mut info) = self.iterate(values, start) {
+            info.time_s = start.elapsed().as_secs_f64();
+            self.stats.path = ActiveSetPath::ActiveSet;
+            self.stats.active_rows = self.active.iter().filter(|&&a| a).count() as u32;
+            self.warm_available = true;
+            return Ok(info);
+        }
+        // Fallback: the interior-point solver with what is left of the time budget.
+        let mut st = *self.ipm.settings();
+        let budget = st.time_limit_s;
+        st.time_limit_s = (self.settings.time_limit_s - start.elapsed().as_secs_f64()).max(0.0);
+        self.ipm.set_settings(st);
+        let r = self.ipm.solve(values);
+        st.time_limit_s = budget;
+        self.ipm.set_settings(st);
+        let mut info = r?;
+        self.stats.path = ActiveSetPath::Fallback;
+        self.stats.fallback_iterations = info.iterations;
+        self.x.copy_from_slice(self.ipm.x());
+        self.z.copy_from_slice(self.ipm.z());
+        self.s.copy_from_slice(self.ipm.s());
+        self.warm_available = info.status.is_usable();
+        if self.warm_available {
+            for r in s.n_eq..s.m {
+                self.active[r] = self.z[r] > self.s[r];
+            }
+        }
+        self.stats.active_rows = self.active.iter().filter(|&&a| a).count() as u32;
+        info.iterations += self.stats.factorizations;
+        info.time_s = start.elapsed().as_secs_f64();
+        Ok(info)
+    }
+
+    /// The active-set iteration: `Some` when it ends at a point that passes the termination
+    /// check, `None` to fall back.
+    fn iterate(&mut self, v: &QpValues, start: Instant) -> Option<SolveInfo> {
+        let s = self.structure;
+        let st = self.settings;
+        let (n, n_eq, m) = (s.n, s.n_eq, s.m);
+        self.load(v);
+        let normq = inf_norm(&v.q);
+        let normb = inf_norm(&v.b);
+        let tol_z = st.tol_active * normq.max(1.0);
+        let tol_s = st.tol_active * normb.max(1.0);
+        let reg = st.reg * self.p_diag.iter().fold(1.0f64, |a, &d| a.max(d.abs()));
+        for _ in 0..st.max_iter {
+            if start.elapsed().as_secs_f64() > st.time_limit_s {
+                return None;
+            }
+            self.stats.factorizations += 1;
+            if !self.solve_working_set(v, reg, normq.max(1.0), normb.max(1.0)) {
+                return None;
+            }
+            // Working-set update (all violations at once).
+            let mut changed = 0u32;
+            for r in n_eq..m {
+                if self.active[r] {
+                    if self.z[r] < -tol_z {
+                        self.active[r] = false;
+                        changed += 1;
+                    }
+                } else if v.b[r] - self.ax[r] < -tol_s {
+                    self.active[r] = true;
+                    changed += 1;
+                }
+            }
+            if changed > 0 {
+                self.stats.changes += changed;
+                self.apply_mask(n_eq);
+                continue;
+            }
+            // Converged: round the tolerated violations, then check on the original data.
+            for r in 0..m {
+                if r < n_eq {
+                    self.s[r] = 0.0;
+                } else if self.active[r] {
+                    self.s[r] = 0.0;
+                    self.z[r] = self.z[r].max(0.0);
+                } else {
+                    self.s[r] = (v.b[r] - self.ax[r]).max(0.0);
+                    self.z[r] = 0.0;
+                }
+            }
+            return self.check(v, normq, normb, n);
+        }
+        None
+    }
+
+    /// Writes this solve's `P`, `A` into the off-diagonal arrays and `P`'s diagonal.
+    fn load(&mut self, v: &QpValues) {
+        let s = self.structure;
+        let t = self.tables;
+        let nk = t.n_kkt();
+        self.off_full.fill(0.0);
+        self.p_diag.fill(0.0);
+        for c in 0..s.n {
+            for e in s.p_colptr[c]..s.p_colptr[c + 1] {
+                if s.p_rowval[e] == c {
+                    self.p_diag[c] += v.p[e];
+                } else {
+                    self.off_full[t.p_map[e] - nk] = v.p[e];
+                }
+            }
+        }
+        for (&o, &a) in self.a_off.iter().zip(&v.a) {
+            self.off_full[o] = a;
+        }
+        self.off.copy_from_slice(&self.off_full);
+        for r in s.n_eq..s.m {
+            if !self.active[r] {
+                for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                    self.off[self.a_off[e]] = 0.0;
+                }
+            }
+        }
+    }
+
+    /// Re-applies the working set to `off` (rows in it get their values back).
+    fn apply_mask(&mut self, n_eq: usize) {
+        for r in n_eq..self.structure.m {
+            let keep = self.active[r];
+            for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                let o = self.a_off[e];
+                self.off[o] = if keep { self.off_full[o] } else { 0.0 };
+            }
+        }
+    }
+
+    /// Factors the working set's KKT matrix and solves it (with refinement) into `x`, `z`;
+    /// leaves `A x` in `ax`. False when the factorisation or the solution is not finite.
+    fn solve_working_set(&mut self, v: &QpValues, reg: f64, scale_x: f64, scale_z: f64) -> bool {
+        let s = self.structure;
+        let iperm = self.tables.iperm;
+        let (n, m) = (s.n, s.m);
+        for i in 0..n {
+            self.diag[iperm[i]] = self.p_diag[i] + reg;
+        }
+        for r in 0..m {
+            self.diag[iperm[n + r]] = if self.active[r] { -reg } else { -1.0 };
+        }
+        self.ldl.set_offdiagonal(&self.off);
+        if self
+            .ldl
+            .factor_diagonal(&self.diag, 1e-13 * reg.max(1.0), reg.max(1e-8))
+            .is_err()
+        {
+            return false;
+        }
+        for i in 0..n {
+            self.rhs[iperm[i]] = -v.q[i];
+        }
+        for r in 0..m {
+            self.rhs[iperm[n + r]] = if self.active[r] { v.b[r] } else { 0.0 };
+        }
+        self.sol.copy_from_slice(&self.rhs);
+        self.ldl.solve(&mut self.sol);
+        for i in 0..n {
+            self.x[i] = self.sol[iperm[i]];
+        }
+        for r in 0..m {
+            self.z[r] = if self.active[r] {
+                self.sol[iperm[n + r]]
+            } else {
+                0.0
+            };
+        }
+        let st = self.settings;
+        let mut k = 0;
+        loop {
+            // Residual of the unregularised system, each block against its own data: the
+            // stationarity rows carry the cost's scale (|q| up to 1e4 on the MPCs), the
+            // constraint rows that of b (O(1)); one joint bound would leave the constraint
+            // residual at 1e-8 relative, which the termination check rejects.
+            let (norm_x, norm_z) = self.residual(v);
+            if !(norm_x.is_finite() && norm_z.is_finite()) {
+                return false;
+            }
+            if k >= st.refine_max_iter
+                || (norm_x <= st.refine_abstol + st.refine_reltol * scale_x
+                    && norm_z <= st.refine_abstol + st.refine_reltol * scale_z)
+            {
+                break;
+            }
+            self.ldl.solve(&mut self.res);
+            for i in 0..n {
+                self.x[i] += self.res[iperm[i]];
+            }
+            for r in 0..m {
+                if self.active[r] {
+                    self.z[r] += self.res[iperm[n + r]];
+                }
+            }
+            k += 1;
+        }
+        self.stats.refine_steps += k;
+        true
+    }
+
+    /// `res = rhs - K x` for the unregularised working-set matrix (permuted order); refreshes
+    /// `ax` (all rows) and `px`, `atz`. Returns the infinity norms of its stationarity and
+    /// constraint blocks.
+    fn residual(&mut self, v: &QpValues) -> (f64, f64) {
+        let s = self.structure;
+        let iperm = self.tables.iperm;
+        let (n, m) = (s.n, s.m);
+        sym_mul(s, &v.p, &self.x, &mut self.px);
+        self.ax.fill(0.0);
+        for c in 0..n {
+            let (xc, mut acc) = (self.x[c], 0.0);
+            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
+                let r = s.a_rowval[e];
+                self.ax[r] += v.a[e] * xc;
+                acc += v.a[e] * self.z[r];
+            }
+            self.atz[c] = acc;
+        }
+        let (mut norm_x, mut norm_z) = (0.0f64, 0.0f64);
+        for i in 0..n {
+            let r = -v.q[i] - self.px[i] - self.atz[i];
+            self.res[iperm[i]] = r;
+            norm_x = norm_x.max(r.abs());
+        }
+        for r in 0..m {
+            let e = if self.active[r] {
+                v.b[r] - self.ax[r]
+            } else {
+                0.0
+            };
+            self.res[iperm[n + r]] = e;
+            norm_z = norm_z.max(e.abs());
+        }
+        // (`max` drops NaN: test finiteness of the sums as well.)
+        let sum: f64 = self.res.iter().sum();
+        if sum.is_finite() {
+            (norm_x, norm_z)
+        } else {
+            (f64::NAN, f64::NAN)
+        }
+    }
+
+    /// Clarabel's termination criteria on the original data at `(x, s, z)`.
+    fn check(&mut self, v: &QpValues, normq: f64, normb: f64, n: usize) -> Option<SolveInfo> {
+        let s = self.structure;
+        let st = self.settings;
+        // A'z with the rounded multipliers.
+        for c in 0..n {
+            let mut acc = 0.0;
+            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
+                acc += v.a[e] * self.z[s.a_rowval[e]];
+            }
+            self.atz[c] = acc;
+        }
+        let mut rd = 0.0f64;
+        for i in 0..n {
+            rd = rd.max((self.px[i] + self.atz[i] + v.q[i]).abs());
+        }
+        let mut rp = 0.0f64;
+        for r in 0..s.m {
+            rp = rp.max((self.ax[r] + self.s[r] - v.b[r]).abs());
+        }
+        let (normx, normz, norms) = (inf_norm(&self.x), inf_norm(&self.z), inf_norm(&self.s));
+        let xpx = dot(&self.x, &self.px);
+        let qx = dot(&v.q, &self.x);
+        let bz = dot(&v.b, &self.z);
+        let cost_primal = 0.5 * xpx + qx;
+        let cost_dual = -0.5 * xpx - bz;
+        let res_primal = rp / (normb + normx + norms).max(1.0);
+        let res_dual = rd / (normq + normx + normz).max(1.0);
+        let gap_abs = (cost_primal - cost_dual).abs();
+        let gap_rel = gap_abs / cost_primal.abs().min(cost_dual.abs()).max(1.0);
+        let ok = res_primal < st.tol_feas
+            && res_dual < st.tol_feas
+            && (gap_abs < st.tol_gap_abs || gap_rel < st.tol_gap_rel)
+            && cost_primal.is_finite();
+        ok.then_some(SolveInfo {
+            status: SolveStatus::Solved,
+            iterations: self.stats.factorizations,
+            time_s: 0.0, // set by the caller
+            objective: cost_primal,
+            res_primal,
+            res_dual,
+        })
+    }
+}
+
+/// For each row, the row named like it with the last `[k]` index one higher, or itself: names
+/// `prefix[k]` (the generated MPC's row names end in their node index).
+fn horizon_shift_map(names: &[&str]) -> Vec<usize> {
+    let split = |name: &str| -> Option<(usize, usize)> {
+        let body = name.strip_suffix(']')?;
+        let open = body.rfind('[')?;
+        Some((open, body[open + 1..].parse().ok()?))
+    };
+    let mut by_name = std::collections::HashMap::new();
+    for (r, &name) in names.iter().enumerate() {
+        by_name.insert(name, r);
+    }
+    names
+        .iter()
+        .enumerate()
+        .map(|(r, &name)| {
+            split(name)
+                .and_then(|(open, k)| {
+                    let next = format!("{}[{}]", &name[..open], k + 1);
+                    by_name.get(next.as_str()).copied()
+                })
+                .unwrap_or(r)
+        })
+        .collect()
+}
+
+impl QpSolver for ActiveSetSolver {
+    fn shift_horizon(&mut self) {
+        ActiveSetSolver::shift_horizon(self)
+    }
+    fn fell_back(&self) -> bool {
+        self.stats.path == ActiveSetPath::Fallback
+    }
+    fn structure(&self) -> &'static QpStructure {
+        ActiveSetSolver::structure(self)
+    }
+    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        ActiveSetSolver::solve(self, values)
+    }
+    fn x(&self) -> &[f64] {
+        ActiveSetSolver::x(self)
+    }
+    fn z(&self) -> &[f64] {
+        ActiveSetSolver::z(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::horizon_shift_map;
+
+    #[test]
+    fn the_shift_map_pairs_each_node_with_its_successor() {
+        let names = [
+            "initial_state.px",
+            "cop_box.x.lower[0]",
+            "cop_box.x.lower[1]",
+            "cop_box.x.lower[2]",
+            "avoidance.rho_nonneg[0][1]",
+            "avoidance.rho_nonneg[0][2]",
+            "avoidance.rho_nonneg[1][1]",
+            "odd[x]",
+            "odd]",
+        ];
+        // Last nodes, unindexed and malformed names map to themselves; obstacle 1's node 1
+        // has no node 2.
+        assert_eq!(horizon_shift_map(&names), [0, 2, 3, 3, 5, 5, 6, 7, 8]);
+    }
+}
