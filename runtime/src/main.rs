@@ -119,7 +119,7 @@ fn main() -> ExitCode {
             let mut stdout = std::io::stdout().lock();
             let _ = writeln!(
                 stdout,
-                "{}: outcome {:?} | min clearance {} | switches {} | steps {} | max rho_input {:.4} m | solves {} (median {:.0} us, p95 {:.0} us, failures {})",
+                "{}: outcome {:?} | min clearance {} | switches {} | steps {} | max rho_input {:.4} m | solves {} (median {:.0} us, p95 {:.0} us, failures {}, fallbacks {})",
                 summary.scenario,
                 summary.outcome,
                 summary
@@ -132,6 +132,7 @@ fn main() -> ExitCode {
                 summary.solve.median_us,
                 summary.solve.p95_us,
                 summary.solve.failures,
+                summary.solve.fallbacks,
             );
             for p in [&o.log_csv, &o.summary_json].into_iter().chain(&o.plots) {
                 let _ = writeln!(stdout, "wrote {}", p.display());

@@ -15,8 +15,12 @@ use crate::scenario::{
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::diag::LocatedErrors;
+use cassie_support::ipm::IpmSettings;
 use cassie_support::mpc::{StanceSide, VariantKind};
-use cassie_support::{ClarabelQp, IpmSolver, MpcPlan, QpSolver, QpValues, SolveError, SolveInfo};
+use cassie_support::{
+    ActiveSetSettings, ActiveSetSolver, ClarabelQp, MpcPlan, QpSolver, QpValues, SolveError,
+    SolveInfo,
+};
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
 pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
@@ -40,7 +44,20 @@ pub struct MpcSolver {
     pub plan: Plan,
     /// QP data of every solve, when recording (benchmarks and solver cross-checks only: it
     /// allocates, so it is off in the control loop).
-    recorded: Option<Vec<QpValues>>,
+    recorded: Option<Vec<RecordedQp>>,
+    /// Time and first interval of this instance's last solve: a solve one MPC period later
+    /// whose first interval is longer again has its horizon advanced by one node.
+    last_solve: Option<(f64, f64)>,
+    /// The horizon of the coming solve is the last one's advanced by a node.
+    horizon_shift: bool,
+}
+
+/// The data of one recorded MPC solve.
+#[derive(Debug, Clone)]
+pub struct RecordedQp {
+    pub values: QpValues,
+    /// The solver was told the horizon advanced by one node ([`QpSolver::shift_horizon`]).
+    pub horizon_shift: bool,
 }
 
 impl MpcSolver {
@@ -56,14 +73,24 @@ impl MpcSolver {
                     qp: mpc.structure.name,
                     reason: "no generated solver tables for this instance".into(),
                 })?;
-                let mut ipm = IpmSolver::with_limits(&mpc.structure, tables, Limits::default())?;
-                // Consecutive 200 Hz solves of one instance differ a little: start from the
-                // previous solution (3-6 iterations instead of 13-14; a failed warm solve is
-                // retried cold inside the solver, so this changes cost, never the outcome).
-                let mut settings = *ipm.settings();
-                settings.warm_start = true;
-                ipm.set_settings(settings);
-                Box::new(ipm)
+                // Consecutive 200 Hz solves of one instance differ a little: both phases start
+                // from the previous solve (its working set; the fallback from its solution).
+                // Warm starting changes the cost of a solve, never its outcome class.
+                let limits = Limits::default();
+                let settings = ActiveSetSettings {
+                    warm_start: true,
+                    ..ActiveSetSettings::from(limits)
+                };
+                let fallback = IpmSettings {
+                    warm_start: true,
+                    ..IpmSettings::from(limits)
+                };
+                Box::new(ActiveSetSolver::with_settings(
+                    &mpc.structure,
+                    tables,
+                    settings,
+                    fallback,
+                )?)
             }
         };
         Ok(Self {
@@ -73,6 +100,8 @@ impl MpcSolver {
             input,
             plan: MpcPlan::zeroed(),
             recorded: None,
+            last_solve: None,
+            horizon_shift: false,
         })
     }
 
@@ -85,8 +114,15 @@ impl MpcSolver {
             });
         }
         (self.mpc.update)(&self.input, &mut self.values);
+        let shift = std::mem::take(&mut self.horizon_shift);
+        if shift {
+            self.qp.shift_horizon();
+        }
         if let Some(r) = &mut self.recorded {
-            r.push(self.values.clone());
+            r.push(RecordedQp {
+                values: self.values.clone(),
+                horizon_shift: shift,
+            });
         }
         let mut info = self.qp.solve(&self.values)?;
         if info.status.is_usable() {
@@ -109,6 +145,8 @@ pub struct SolveRecord {
     pub time_us: f64,
     pub iterations: u32,
     pub ok: bool,
+    /// The result came from the generated solver's interior-point fallback.
+    pub fallback: bool,
 }
 
 /// What the planner asks of the plant until the next MPC tick.
@@ -339,6 +377,11 @@ impl Planner {
             Which::Step(i) => &mut self.steps[i],
         };
         solver.mpc.set_first_dt(&mut solver.input, first_dt);
+        // The grid passed a node since this instance's last solve (at most one node ago).
+        solver.horizon_shift = solver
+            .last_solve
+            .is_some_and(|(t, h)| t_s - t < dt && first_dt > h + 1e-9);
+        solver.last_solve = Some((t_s, first_dt));
         let input = &mut solver.input;
         input.x0 = x0;
         let mut p_ref = [com[0], com[1] - orbit_at(0)[0]];
@@ -403,10 +446,11 @@ impl Planner {
     }
 
     fn record(&mut self, t_s: f64, which: Which, res: &Result<SolveInfo, SolveError>) -> bool {
-        let qp = match which {
-            Which::Stand => self.stand.mpc.structure.name,
-            Which::Step(i) => self.steps[i].mpc.structure.name,
+        let solver = match which {
+            Which::Stand => &self.stand,
+            Which::Step(i) => &self.steps[i],
         };
+        let (qp, fallback) = (solver.mpc.structure.name, solver.qp.fell_back());
         let (ok, time_us, iterations) = match res {
             Ok(info) => (info.status.is_usable(), info.time_s * 1e6, info.iterations),
             Err(_) => (false, 0.0, 0),
@@ -420,6 +464,7 @@ impl Planner {
             time_us,
             iterations,
             ok,
+            fallback,
         });
         ok
     }
@@ -687,7 +732,7 @@ impl Planner {
     }
 
     /// The recorded QP data per generated instance (instances without solves omitted).
-    pub fn take_recorded(&mut self) -> Vec<(&'static Mpc, Vec<QpValues>)> {
+    pub fn take_recorded(&mut self) -> Vec<(&'static Mpc, Vec<RecordedQp>)> {
         std::iter::once(&mut self.stand)
             .chain(self.steps.iter_mut())
             .filter_map(|s| {

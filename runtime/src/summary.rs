@@ -110,6 +110,8 @@ pub struct SolveSummary {
     pub p95_us: f64,
     pub max_us: f64,
     pub median_iterations: f64,
+    /// Solves the generated active-set solver handed to its interior-point fallback.
+    pub fallbacks: usize,
     /// Per MPC tick (monitor + stepping MPC), as measured in the loop.
     pub per_tick: SolveStats,
 }
@@ -345,6 +347,7 @@ pub fn summarize(
             p95_us: percentile_nearest_rank(&times, 95.0),
             max_us: times.last().copied().unwrap_or(0.0),
             median_iterations: percentile_nearest_rank(&iters, 50.0),
+            fallbacks: r.solves.iter().filter(|s| s.fallback).count(),
             per_tick,
         },
     }
