@@ -4,12 +4,14 @@
 //! trailing number; its pattern is the union over instances, so one solver serves all of them.
 //!
 //! [`check_family`] builds that solver (ordering and symbolic LDL' as the generator does for the
-//! MPCs, at run time here), solves every instance with it and with Clarabel, and reports accuracy
-//! and timing: `cassie-codegen qp-family <file or dir>...`.
+//! MPCs, at run time here; the active-set method over them, with the interior-point fallback, as
+//! the runtime uses), solves every instance with it (cold: the instances are independent) and with
+//! Clarabel, and reports accuracy and timing: `cassie-codegen qp-family <file or dir>...`.
 
 use crate::kkt::{KktSymbolic, QpPattern, dense_values, leak_dense_structure};
+use cassie_support::active_set::ActiveSetPath;
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::{ClarabelQp, IpmSolver, QpStructure, QpValues};
+use cassie_support::{ActiveSetSolver, ClarabelQp, QpStructure, QpValues};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -146,7 +148,10 @@ pub fn family_solver(
 pub struct InstanceReport {
     pub name: String,
     pub status: &'static str,
+    /// Factorisations of the active-set iteration, plus the fallback's iterations if it ran.
     pub iterations: u32,
+    /// Whether the interior-point fallback produced the result.
+    pub fallback: bool,
     /// |f - f_clarabel| / max(1, |f_clarabel|).
     pub rel_objective_diff: f64,
     /// max(equality residual, inequality violation) / max(1, |h|_inf).
@@ -197,7 +202,7 @@ fn median_us(mut t: Vec<f64>) -> f64 {
     t[t.len() / 2]
 }
 
-/// Solves every instance of a family with the generated-structure IPM and with Clarabel,
+/// Solves every instance of a family with the generated-structure solver and with Clarabel,
 /// `repeats` times each for timing (medians reported).
 pub fn check_family(
     family: &str,
@@ -210,8 +215,8 @@ pub fn check_family(
     };
     let (s, tables) = family_solver(family, inst).map_err(err)?;
     let v0 = dense_values(s, &inst[0].p, &inst[0].q, &inst[0].g, &inst[0].h).map_err(err)?;
-    let mut ipm =
-        IpmSolver::with_limits(s, tables, Limits::default()).map_err(|e| err(e.to_string()))?;
+    let mut ipm = ActiveSetSolver::with_limits(s, tables, Limits::default())
+        .map_err(|e| err(e.to_string()))?;
     let mut cl = ClarabelQp::new(s, &v0, Limits::default()).map_err(|e| err(e.to_string()))?;
     let mut out = Vec::new();
     for b in inst {
@@ -233,6 +238,7 @@ pub fn check_family(
             name: b.name.clone(),
             status: info.status.as_str(),
             iterations: info.iterations,
+            fallback: ipm.stats().path == ActiveSetPath::Fallback,
             rel_objective_diff: (f - fc).abs() / fc.abs().max(1.0),
             primal_residual,
             gap,
@@ -252,9 +258,10 @@ pub fn run(paths: &[PathBuf], repeats: usize) -> Result<(String, bool), FamilyEr
         let (n, m) = (inst[0].q.len(), inst[0].h.len());
         text += &format!("\n{family}: {} instances, n = {n}, m = {m}\n", inst.len());
         text += &format!(
-            "  {:<14} {:>10} {:>5} {:>11} {:>11} {:>11} {:>12} {:>12} {:>7}\n",
+            "  {:<14} {:>10} {:>9} {:>5} {:>11} {:>11} {:>11} {:>12} {:>12} {:>7}\n",
             "instance",
             "status",
+            "path",
             "iter",
             "|df|/|f|",
             "primal res",
@@ -271,9 +278,10 @@ pub fn run(paths: &[PathBuf], repeats: usize) -> Result<(String, bool), FamilyEr
                 && r.gap <= 1e-6;
             ok &= good;
             text += &format!(
-                "  {:<14} {:>10} {:>5} {:>11.2e} {:>11.2e} {:>11.2e} {:>12.1} {:>12.1} {:>6.1}x{}\n",
+                "  {:<14} {:>10} {:>9} {:>5} {:>11.2e} {:>11.2e} {:>11.2e} {:>12.1} {:>12.1} {:>6.1}x{}\n",
                 r.name,
                 r.status,
+                if r.fallback { "ipm" } else { "active" },
                 r.iterations,
                 r.rel_objective_diff,
                 r.primal_residual,

@@ -1,6 +1,7 @@
-//! Side-by-side timing of the QP solvers, in one run: the generated interior-point solver,
-//! Clarabel with in-place data updates, and OSQP 0.6, each on the same instances, with medians,
-//! p95 and ratios (other solver's median / the generated solver's median) printed per group.
+//! Side-by-side timing of the QP solvers, in one run: the generated active-set solver (the
+//! runtime's default), the generated interior-point solver (its fallback) alone, Clarabel with
+//! in-place data updates, and OSQP 0.6, each on the same instances, with medians, p95 and ratios
+//! (other solver's median / the active-set solver's median) printed per group.
 //!
 //! Groups:
 //! - the QP sequence of the mode-switch scenario (reduced model), one group per MPC instance;
@@ -10,13 +11,15 @@
 //! Each group is timed *cold* (every QP solved from scratch: OSQP without warm start; Clarabel
 //! and the IPM always start cold) and as a *warm sequence* (QPs in order, each warm-started from
 //! the previous solution where the method supports it: OSQP `warm_start`, the IPM's
-//! `IpmSettings::warm_start`). Accuracy columns compare every solver's objective with
+//! `IpmSettings::warm_start`, the active set's previous working set, shifted by a node where the
+//! closed loop told its solver the horizon advanced). Accuracy columns compare every solver's objective with
 //! Clarabel's, and give the generated solution's primal residual and duality gap on the
 //! original data (the issue's 1e-6 bounds).
 //!
 //! `cargo bench -p cassie-tests --bench mpc_qp` (release). Not a test: timings on shared
 //! machines are noisy; the numbers go into notes, never into assertions. For development,
-//! `MPC_QP_ONLY=generated` times only the generated solver and `MPC_QP_GROUPS=stand,LIPM`
+//! `MPC_QP_ONLY=generated` times only the generated solvers (`=active` only the active set),
+//! `MPC_QP_AS_MAX_ITER=k` caps the active-set iterations before the fallback, and `MPC_QP_GROUPS=stand,LIPM`
 //! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
 //! overrides the warm-start margin, `MPC_QP_WARM_EQUILIBRATE=0` the Ruiz passes of a warm solve, and `MPC_QP_MODES=warm` (or `cold`) times one mode only (for
 //! profiling the generated solver under `valgrind --tool=callgrind`).
@@ -25,6 +28,7 @@
 mod qp_metrics;
 use cassie_codegen::kkt::dense_values;
 use cassie_codegen::qp_family;
+use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::{ClarabelQp, IpmSolver, KktTables, QpStructure, QpValues};
@@ -112,6 +116,57 @@ fn time_generated(
             t.failures += usize::from(!info.status.is_usable());
             t.iterations.push(info.iterations);
             t.retried += usize::from(warm && !solver.stats().warm_started);
+            if pass == 0 {
+                let (p, g) = primal_and_gap(s, v, solver.x(), solver.z());
+                t.primal = t.primal.max(p);
+                t.gap = t.gap.max(g);
+            }
+        }
+    }
+    t
+}
+
+fn time_active_set(
+    s: &'static QpStructure,
+    tables: &'static KktTables,
+    qps: &[QpValues],
+    shifts: &[bool],
+    passes: usize,
+    warm: bool,
+) -> Timing {
+    let mut settings = ActiveSetSettings {
+        warm_start: warm,
+        ..ActiveSetSettings::default()
+    };
+    if let Some(k) = std::env::var("MPC_QP_AS_MAX_ITER")
+        .ok()
+        .and_then(|k| k.parse().ok())
+    {
+        settings.max_iter = k;
+    }
+    let fallback = IpmSettings {
+        warm_start: warm,
+        ..IpmSettings::from(Limits::default())
+    };
+    let mut solver =
+        ActiveSetSolver::with_settings(s, tables, settings, fallback).expect("active-set setup");
+    let mut t = Timing::new(if warm {
+        "generated active set, warm sequence"
+    } else {
+        "generated active set, cold"
+    });
+    for pass in 0..passes {
+        for (v, &shift) in qps.iter().zip(shifts) {
+            let start = Instant::now();
+            if shift {
+                solver.shift_horizon();
+            }
+            let info = solver.solve(v).expect("active-set solve");
+            t.us.push(start.elapsed().as_secs_f64() * 1e6);
+            t.objective.push(info.objective);
+            t.failures += usize::from(!info.status.is_usable());
+            t.iterations.push(info.iterations);
+            t.retried += usize::from(solver.stats().path == ActiveSetPath::Fallback);
             if pass == 0 {
                 let (p, g) = primal_and_gap(s, v, solver.x(), solver.z());
                 t.primal = t.primal.max(p);
@@ -243,11 +298,8 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
         "  {:<34} {:>9} {:>9} {:>9} {:>5} {:>5} {:>9} {:>12}",
         "solver", "median us", "p95 us", "max us", "iter", "fail", "ratio", "max|df|/|f|"
     );
-    let mut reference = timings[0].median();
+    let reference = timings[0].median();
     for t in timings.iter() {
-        if t.name.starts_with("generated") {
-            reference = t.median();
-        }
         let rel = clarabel.map_or(f64::NAN, |c| {
             t.objective
                 .iter()
@@ -276,9 +328,14 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
                 t.iterations.iter().map(|&i| f64::from(i)).sum::<f64>() / t.us.len().max(1) as f64;
             let p95_iter =
                 t.iterations[(t.iterations.len() * 95 / 100).min(t.iterations.len() - 1)];
+            let retried = if t.name.contains("active set") {
+                "fallbacks to the IPM"
+            } else {
+                "cold (re)starts"
+            };
             println!(
                 "  {:<34} primal residual {:.1e}, gap {:.1e} (worst); iter mean {mean_iter:.1}, \
-                 p95 {p95_iter}; {} cold (re)starts",
+                 p95 {p95_iter}; {} {retried}",
                 "", t.primal, t.gap, t.retried
             );
         }
@@ -292,13 +349,18 @@ fn run_group(
     s: &'static QpStructure,
     tables: &'static KktTables,
     qps: &[QpValues],
+    shifts: &[bool],
     passes: usize,
 ) {
-    let only_generated = std::env::var("MPC_QP_ONLY").is_ok_and(|v| v == "generated");
+    let only = std::env::var("MPC_QP_ONLY").unwrap_or_default();
+    let only_generated = only == "generated" || only == "active";
     let modes = std::env::var("MPC_QP_MODES").unwrap_or_default();
     let mode = |m: &str| modes.is_empty() || modes.split(',').any(|w| w == m);
     if mode("cold") {
-        let mut cold = vec![time_generated(s, tables, qps, passes, false)];
+        let mut cold = vec![
+            time_active_set(s, tables, qps, shifts, passes, false),
+            time_generated(s, tables, qps, passes, false),
+        ];
         if !only_generated {
             cold.push(time_clarabel(s, qps, passes));
             for eps in [1e-5, 1e-6] {
@@ -308,7 +370,10 @@ fn run_group(
         report(&format!("{group} [cold]"), s, qps.len(), &mut cold);
     }
     if mode("warm") {
-        let mut warm = vec![time_generated(s, tables, qps, passes, true)];
+        let mut warm = vec![time_active_set(s, tables, qps, shifts, passes, true)];
+        if only != "active" {
+            warm.push(time_generated(s, tables, qps, passes, true));
+        }
         if !only_generated {
             warm.push(time_clarabel(s, qps, passes));
             for eps in [1e-5, 1e-6] {
@@ -326,7 +391,9 @@ fn selected(group: &str) -> bool {
 fn main() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     println!(
-        "ratios: solver median / generated IPM median of the same mode; max|df|/|f| vs Clarabel"
+        "ratios: solver median / generated active-set median of the same mode; max|df|/|f| vs \
+         Clarabel; active-set iterations are factorisations (the fallback's IPM iterations \
+         added)"
     );
     // The closed loop that records the MPC QPs runs only when an MPC group is selected.
     let mpc_names = std::iter::once(cassie_generated::mpc::STAND)
@@ -348,10 +415,24 @@ fn main() {
             if !selected(s.name) {
                 continue;
             }
+            // Subsampled sequences lose the horizon-shift hints (they describe consecutive
+            // solves).
             let stride = qps.len().div_ceil(MAX_QPS);
-            let qps: Vec<QpValues> = qps.into_iter().step_by(stride).collect();
+            let shifts: Vec<bool> = qps
+                .iter()
+                .step_by(stride)
+                .map(|r| stride == 1 && r.horizon_shift)
+                .collect();
+            let qps: Vec<QpValues> = qps.into_iter().step_by(stride).map(|r| r.values).collect();
             let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
-            run_group(&format!("mode_switch {}", s.name), s, tables, &qps, 1);
+            run_group(
+                &format!("mode_switch {}", s.name),
+                s,
+                tables,
+                &qps,
+                &shifts,
+                1,
+            );
         }
     }
     let families = qp_family::load(&[qp_family::default_benchmark_dir(&root)])
@@ -366,6 +447,7 @@ fn main() {
             .iter()
             .map(|b| dense_values(s, &b.p, &b.q, &b.g, &b.h).unwrap_or_else(|e| panic!("{e}")))
             .collect();
-        run_group(&family, s, tables, &qps, FAMILY_PASSES);
+        let shifts = vec![false; qps.len()];
+        run_group(&family, s, tables, &qps, &shifts, FAMILY_PASSES);
     }
 }

@@ -20,8 +20,9 @@ use cassie_codegen::kkt::{
     KktSymbolic, Ordering, QpPattern, dense_values, leak_dense_structure, reduced_form_stats,
 };
 use cassie_generated::mpc::{Mpc, STAND};
+use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::ipm::{IpmSettings, IpmSolver, KktTables};
+use cassie_support::ipm::{IpmSettings, IpmSolver, KktTables, QpSolver};
 use cassie_support::{ClarabelQp, QpStructure, QpValues, SolveStatus};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -110,13 +111,14 @@ fn quality(s: &QpStructure, v: &QpValues, x: &[f64], z: &[f64]) -> Quality {
     }
 }
 
-/// Checks one instance: both solvers solved, the IPM's solution meets every bound, and the
-/// objectives agree. Returns (ipm iterations, clarabel iterations, quality of the IPM).
+/// Checks one instance: both solvers solved, the generated solver's solution meets every bound,
+/// and the objectives agree. Returns (its iterations, Clarabel's, its quality, rel. objective
+/// difference).
 fn compare(
     tag: &str,
     s: &QpStructure,
     v: &QpValues,
-    ipm: &mut IpmSolver,
+    ipm: &mut dyn QpSolver,
     clarabel: &mut ClarabelQp,
     failures: &mut Vec<String>,
 ) -> (u32, u32, Quality, f64) {
@@ -137,7 +139,7 @@ fn compare(
     check(
         ii.status == SolveStatus::Solved,
         format!(
-            "IPM status {:?} after {} iterations",
+            "generated solver status {:?} after {} iterations",
             ii.status, ii.iterations
         ),
     );
@@ -889,4 +891,271 @@ fn property_random_family_perturbations() {
         );
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// The active-set solver (`cassie_support::active_set`), the runtime's default MPC solver: the
+// same accuracy bounds, on the same instances, cold and warm; infeasibility through its
+// interior-point fallback.
+
+fn active_set(s: &'static QpStructure, tables: &'static KktTables, warm: bool) -> ActiveSetSolver {
+    ActiveSetSolver::with_settings(
+        s,
+        tables,
+        ActiveSetSettings {
+            warm_start: warm,
+            ..ActiveSetSettings::default()
+        },
+        IpmSettings {
+            warm_start: warm,
+            ..IpmSettings::default()
+        },
+    )
+    .unwrap()
+}
+
+/// Random MPC parameters, cold and as a drifting warm sequence (as in
+/// `property_random_mpc_parameters_cold_and_warm`): every solve matches Clarabel to the 1e-6
+/// bounds, and the drifts are solved by the active-set iteration itself, not its fallback,
+/// mostly from the previous working set in one or two factorisations.
+#[test]
+fn active_set_matches_clarabel_on_random_mpc_parameters_cold_and_warm() {
+    let mut failures = Vec::new();
+    let (mut drifts, mut drift_active_set, mut drift_factorizations) = (0, 0, 0);
+    let mut worst = Worst::default();
+    for (ii, mpc) in instances().into_iter().enumerate() {
+        let s = &mpc.structure;
+        let tables = generated_tables(mpc);
+        let mut rng = ChaCha8Rng::seed_from_u64(0xac7 + ii as u64);
+        let mut input = scenario(mpc, &mut rng);
+        let mut values = mpc.values(&input);
+        let mut clarabel = ClarabelQp::new(s, &values, Limits::default()).unwrap();
+        let mut cold = active_set(s, tables, false);
+        let mut warm = active_set(s, tables, true);
+        for trial in 0..8 {
+            if trial % 4 == 0 {
+                input = scenario(mpc, &mut rng);
+            } else {
+                for x in &mut input.x0 {
+                    *x += rng.random_range(-0.01..0.01);
+                }
+            }
+            (mpc.update)(&input, &mut values);
+            let tag = format!("{} draw {trial}", s.name);
+            worst.add(compare(
+                &tag,
+                s,
+                &values,
+                &mut cold,
+                &mut clarabel,
+                &mut failures,
+            ));
+            compare(
+                &format!("{tag} (warm)"),
+                s,
+                &values,
+                &mut warm,
+                &mut clarabel,
+                &mut failures,
+            );
+            if trial % 4 != 0 {
+                drifts += 1;
+                let st = warm.stats();
+                if st.path == ActiveSetPath::ActiveSet && st.warm_started {
+                    drift_active_set += 1;
+                    drift_factorizations += st.factorizations;
+                }
+            }
+        }
+    }
+    worst.report("active set, MPC instances (cold)");
+    println!(
+        "{drift_active_set} of {drifts} drifts solved warm by the active set, \
+         {drift_factorizations} factorisations in total"
+    );
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(
+        drift_active_set * 10 >= drifts * 9,
+        "only {drift_active_set} of {drifts} drifts were solved warm by the active set"
+    );
+    assert!(
+        drift_factorizations <= 2 * drift_active_set,
+        "{drift_factorizations} factorisations for {drift_active_set} warm drifts"
+    );
+}
+
+#[test]
+fn active_set_matches_clarabel_on_every_benchmark_instance() {
+    let mut failures = Vec::new();
+    let mut by_active_set = 0;
+    let mut total = 0;
+    for (family, inst) in benchmark_families() {
+        let (s, tables) = family_solver(&family, &inst);
+        let v0 = dense_values(s, &inst[0].p, &inst[0].q, &inst[0].g, &inst[0].h).unwrap();
+        let mut clarabel = ClarabelQp::new(s, &v0, Limits::default()).unwrap();
+        // Cold, then the family in order as a warm sequence.
+        for warm in [false, true] {
+            let mut solver = active_set(s, tables, warm);
+            let mut worst = Worst::default();
+            for b in &inst {
+                let v = dense_values(s, &b.p, &b.q, &b.g, &b.h).unwrap();
+                let tag = format!("{} ({})", b.name, if warm { "warm" } else { "cold" });
+                worst.add(compare(
+                    &tag,
+                    s,
+                    &v,
+                    &mut solver,
+                    &mut clarabel,
+                    &mut failures,
+                ));
+                by_active_set += usize::from(solver.stats().path == ActiveSetPath::ActiveSet);
+                total += 1;
+            }
+            worst.report(&format!("active set, {family}, warm {warm}"));
+        }
+    }
+    println!("{by_active_set} of {total} solves ended in the active-set iteration");
+    assert_eq!(total, 60);
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(
+        by_active_set * 2 >= total,
+        "only {by_active_set} of {total} solves avoided the fallback"
+    );
+}
+
+/// Infeasible instances, cold and right after a feasible warm solve: the active-set iteration
+/// cannot certify infeasibility, its fallback does, so the status and the certificate are the
+/// interior-point solver's.
+#[test]
+fn active_set_reports_infeasible_instances() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0xdead);
+    for mpc in instances() {
+        let s = &mpc.structure;
+        let upper: Vec<usize> = (0..s.m)
+            .filter(|&r| {
+                s.row_names[r].starts_with("reachability.") && s.row_names[r].contains(".upper[")
+            })
+            .collect();
+        for warm in [false, true] {
+            let mut solver = active_set(s, generated_tables(mpc), warm);
+            for trial in 0..2 {
+                let mut values = mpc.values(&scenario(mpc, &mut rng));
+                assert_eq!(solver.solve(&values).unwrap().status, SolveStatus::Solved);
+                let row = upper[rng.random_range(0..upper.len())];
+                let r1 = rng.random_range(-0.5..0.5);
+                values.b[row] = r1;
+                values.b[row + 1] = -r1 - rng.random_range(1e-3..0.5);
+                let info = solver.solve(&values).unwrap();
+                let tag = format!("{} warm {warm} trial {trial}", s.name);
+                assert_eq!(info.status, SolveStatus::PrimalInfeasible, "{tag}");
+                assert_eq!(solver.stats().path, ActiveSetPath::Fallback, "{tag}");
+                assert!(
+                    solver
+                        .infeasible_constraints()
+                        .contains(&"constraints.reachability"),
+                    "{tag}: {:?}",
+                    solver.infeasible_constraints()
+                );
+            }
+        }
+    }
+    // Unbounded: dual infeasible.
+    let p = vec![vec![2.0, 0.0], vec![0.0, 0.0]];
+    let g = vec![vec![1.0, 0.0], vec![-1.0, 0.0], vec![0.0, -1.0]];
+    let s = leak_dense_structure("unbounded_as", 0, &[&p], &[&g]).unwrap();
+    let mut solver = active_set(s, tables_of(s), false);
+    let v = dense_values(s, &p, &[0.0, -1.0], &g, &[1.0, 1.0, 0.0]).unwrap();
+    assert_eq!(
+        solver.solve(&v).unwrap().status,
+        SolveStatus::DualInfeasible
+    );
+}
+
+/// The QP sequence of a closed loop (the reduced-model mode-switch run, recorded), solved in
+/// order as the runtime does (warm, with the horizon-shift hints): every 10th QP against
+/// Clarabel to the 1e-6 bounds, and at most 5 % of the solves handed to the fallback.
+#[test]
+fn active_set_on_the_recorded_mode_switch_sequence() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let sc = runtime::scenario::Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
+    planner.record_qps();
+    runtime::lipm::run_with(&sc, &mut planner, |_| {});
+    let mut failures = Vec::new();
+    let (mut solves, mut fallbacks, mut shifts) = (0usize, 0usize, 0usize);
+    for (mpc, qps) in planner.take_recorded() {
+        let s = &mpc.structure;
+        let mut solver = active_set(s, generated_tables(mpc), true);
+        let mut clarabel = ClarabelQp::new(s, &qps[0].values, Limits::default()).unwrap();
+        let mut worst = Worst::default();
+        for (k, r) in qps.iter().enumerate() {
+            if r.horizon_shift {
+                solver.shift_horizon();
+                shifts += 1;
+            }
+            if k % 10 == 0 {
+                let tag = format!("{} solve {k}", s.name);
+                worst.add(compare(
+                    &tag,
+                    s,
+                    &r.values,
+                    &mut solver,
+                    &mut clarabel,
+                    &mut failures,
+                ));
+            } else {
+                let info = solver.solve(&r.values).unwrap();
+                if info.status != SolveStatus::Solved {
+                    failures.push(format!("{} solve {k}: {:?}", s.name, info.status));
+                }
+            }
+            solves += 1;
+            fallbacks += usize::from(solver.stats().path == ActiveSetPath::Fallback);
+        }
+        worst.report(&format!("active set, recorded {}", s.name));
+    }
+    println!("{solves} solves, {shifts} horizon shifts, {fallbacks} fallbacks");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    // (The standing MPC's horizon is continuous while standing; shifts come from stepping.)
+    assert!(
+        solves > 3000 && shifts > 50,
+        "{solves} solves, {shifts} shifts"
+    );
+    assert!(
+        fallbacks * 20 <= solves,
+        "{fallbacks} of {solves} solves fell back to the interior-point solver"
+    );
+}
+
+#[test]
+fn the_active_set_solve_allocates_nothing() {
+    let mut rng = ChaCha8Rng::seed_from_u64(55);
+    for mpc in instances() {
+        let s = &mpc.structure;
+        let mut solver = active_set(s, generated_tables(mpc), true);
+        let a = mpc.values(&scenario(mpc, &mut rng));
+        // An infeasible variant (a contradictory reachability pair) exercises the fallback.
+        let mut b = a.clone();
+        let row = (0..s.m)
+            .find(|&r| s.row_names[r].starts_with("reachability.x.upper["))
+            .unwrap();
+        b.b[row] = 0.1;
+        b.b[row + 1] = -0.2;
+        solver.solve(&a).unwrap();
+        let mut statuses = Vec::with_capacity(8);
+        let mut paths = Vec::with_capacity(8);
+        let count = allocations_in(|| {
+            for v in [&a, &b, &a] {
+                solver.shift_horizon();
+                statuses.push(solver.solve(v).unwrap().status);
+                paths.push(solver.stats().path);
+            }
+        });
+        assert_eq!(count, 0, "{}: solves allocated {count} times", s.name);
+        assert_eq!(statuses[0], SolveStatus::Solved, "{}", s.name);
+        assert_eq!(statuses[1], SolveStatus::PrimalInfeasible, "{}", s.name);
+        assert_eq!(paths[1], ActiveSetPath::Fallback, "{}", s.name);
+        assert_eq!(statuses[2], SolveStatus::Solved, "{}", s.name);
+    }
 }
