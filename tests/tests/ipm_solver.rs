@@ -1159,3 +1159,42 @@ fn the_active_set_solve_allocates_nothing() {
         assert_eq!(statuses[2], SolveStatus::Solved, "{}", s.name);
     }
 }
+
+/// The time budget covers both phases (a zero budget ends `TimeLimit` without a factorisation),
+/// and the active-set iteration cap hands the solve to the fallback, which still solves it.
+#[test]
+fn active_set_time_budget_and_iteration_cap() {
+    let s = &STAND.structure;
+    let mut rng = ChaCha8Rng::seed_from_u64(81);
+    let values = STAND.values(&scenario(STAND, &mut rng));
+    let limits = Limits {
+        max_iter: 100,
+        time_limit_s: 0.0,
+        tol: 1e-8,
+    };
+    let mut solver = ActiveSetSolver::with_limits(s, generated_tables(STAND), limits).unwrap();
+    let info = solver.solve(&values).unwrap();
+    assert_eq!(info.status, SolveStatus::TimeLimit, "{:?}", solver.stats());
+    assert_eq!(solver.stats().factorizations, 0);
+    // One working set only: the cold start (equality rows alone) is not the optimum here.
+    let mut solver = active_set(s, generated_tables(STAND), false);
+    solver.set_settings(ActiveSetSettings {
+        max_iter: 1,
+        ..*solver.settings()
+    });
+    let info = solver.solve(&values).unwrap();
+    assert_eq!(info.status, SolveStatus::Solved);
+    assert_eq!(solver.stats().path, ActiveSetPath::Fallback);
+    assert_eq!(solver.stats().factorizations, 1);
+    assert_eq!(info.iterations, 1 + solver.stats().fallback_iterations);
+    // Uncapped, the same QP ends in the active-set iteration.
+    solver.set_settings(ActiveSetSettings::default());
+    let again = solver.solve(&values).unwrap();
+    assert_eq!(
+        solver.stats().path,
+        ActiveSetPath::ActiveSet,
+        "{:?}",
+        solver.stats()
+    );
+    assert!((again.objective - info.objective).abs() <= 1e-6 * info.objective.abs().max(1.0));
+}
