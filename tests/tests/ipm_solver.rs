@@ -1084,6 +1084,7 @@ fn active_set_on_the_recorded_mode_switch_sequence() {
     runtime::lipm::run_with(&sc, &mut planner, |_| {});
     let mut failures = Vec::new();
     let (mut solves, mut fallbacks, mut shifts) = (0usize, 0usize, 0usize);
+    let (mut warm_fallbacks, mut fallback_iterations) = (0usize, 0u32);
     for (mpc, qps) in planner.take_recorded() {
         let s = &mpc.structure;
         let mut solver = active_set(s, generated_tables(mpc), true);
@@ -1111,11 +1112,19 @@ fn active_set_on_the_recorded_mode_switch_sequence() {
                 }
             }
             solves += 1;
-            fallbacks += usize::from(solver.stats().path == ActiveSetPath::Fallback);
+            if solver.stats().path == ActiveSetPath::Fallback {
+                fallbacks += 1;
+                // Started from the previous solution the active set handed over.
+                warm_fallbacks += usize::from(solver.fallback().stats().warm_started);
+                fallback_iterations += solver.stats().fallback_iterations;
+            }
         }
         worst.report(&format!("active set, recorded {}", s.name));
     }
-    println!("{solves} solves, {shifts} horizon shifts, {fallbacks} fallbacks");
+    println!(
+        "{solves} solves, {shifts} horizon shifts, {fallbacks} fallbacks ({warm_fallbacks} \
+         warm-started, {fallback_iterations} IPM iterations)"
+    );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     // (The standing MPC's horizon is continuous while standing; shifts come from stepping.)
     assert!(
@@ -1125,6 +1134,10 @@ fn active_set_on_the_recorded_mode_switch_sequence() {
     assert!(
         fallbacks * 20 <= solves,
         "{fallbacks} of {solves} solves fell back to the interior-point solver"
+    );
+    assert!(
+        warm_fallbacks * 2 >= fallbacks,
+        "only {warm_fallbacks} of {fallbacks} fallbacks were warm-started"
     );
 }
 

@@ -152,6 +152,11 @@ pub struct ActiveSetSolver {
     shifted: Vec<bool>,
     /// `active` came from a usable solve and can seed the next one.
     warm_available: bool,
+    /// The previous usable solution, kept while an iteration overwrites `x, z, s`: the
+    /// fallback's warm start.
+    prev_x: Vec<f64>,
+    prev_z: Vec<f64>,
+    prev_s: Vec<f64>,
     stats: ActiveSetStats,
 }
 
@@ -236,6 +241,9 @@ impl ActiveSetSolver {
             shift_src,
             shifted: vec![false; m],
             warm_available: false,
+            prev_x: vec![0.0; n],
+            prev_z: vec![0.0; m],
+            prev_s: vec![0.0; m],
             stats: ActiveSetStats::default(),
         })
     }
@@ -336,6 +344,11 @@ impl ActiveSetSolver {
             warm_started: warm,
             ..ActiveSetStats::default()
         };
+        if warm {
+            self.prev_x.copy_from_slice(&self.x);
+            self.prev_z.copy_from_slice(&self.z);
+            self.prev_s.copy_from_slice(&self.s);
+        }
         if let Some(mut info) = self.iterate(values, start) {
             info.time_s = start.elapsed().as_secs_f64();
             self.stats.path = ActiveSetPath::ActiveSet;
@@ -343,7 +356,13 @@ impl ActiveSetSolver {
             self.warm_available = true;
             return Ok(info);
         }
-        // Fallback: the interior-point solver with what is left of the time budget.
+        // Fallback: the interior-point solver with what is left of the time budget, started
+        // (if its settings warm-start) from the previous solution rather than its own last one,
+        // which may be many solves old.
+        if warm {
+            self.ipm
+                .set_warm_start(&self.prev_x, &self.prev_z, &self.prev_s);
+        }
         let mut st = *self.ipm.settings();
         let budget = st.time_limit_s;
         st.time_limit_s = (self.settings.time_limit_s - start.elapsed().as_secs_f64()).max(0.0);

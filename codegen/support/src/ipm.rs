@@ -893,6 +893,20 @@ impl IpmSolver {
         &self.s_out
     }
 
+    /// Makes `(x, z, s)` (a solution of a nearby QP, in the original scaling) the start of the
+    /// next solve when [`IpmSettings::warm_start`] is on, in place of this solver's own last
+    /// solution: the active-set solver hands over its previous solution this way. Slices of
+    /// the wrong length are ignored.
+    pub fn set_warm_start(&mut self, x: &[f64], z: &[f64], s: &[f64]) {
+        if x.len() == self.x_out.len() && z.len() == self.z_out.len() && s.len() == self.s_out.len()
+        {
+            self.x_out.copy_from_slice(x);
+            self.z_out.copy_from_slice(z);
+            self.s_out.copy_from_slice(s);
+            self.warm_available = true;
+        }
+    }
+
     /// Details of the last solve.
     pub fn stats(&self) -> &IpmStats {
         &self.stats
