@@ -17,7 +17,10 @@ use crate::scenario::SolverChoice;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::{ClarabelQp, IpmSolver, QpSolver, QpValues, SolveError};
+use cassie_support::ipm::IpmSettings;
+use cassie_support::{
+    ActiveSetSettings, ActiveSetSolver, ClarabelQp, QpSolver, QpValues, SolveError,
+};
 use nalgebra::{Matrix3, Rotation3};
 
 /// Motors.
@@ -129,13 +132,21 @@ impl OscController {
                 Box::new(ClarabelQp::new(&osc::QP, &values, Limits::default())?)
             }
             SolverChoice::Generated => {
-                let mut ipm =
-                    IpmSolver::with_limits(&osc::QP, &osc::solver::KKT, Limits::default())?;
-                let mut s = *ipm.settings();
-                // Consecutive 1 kHz QPs are close: warm starts cut the iterations.
-                s.warm_start = true;
-                ipm.set_settings(s);
-                Box::new(ipm)
+                // Consecutive 1 kHz QPs are close: both phases warm-start (the working set of
+                // the last tick; the fallback from its solution).
+                let limits = Limits::default();
+                Box::new(ActiveSetSolver::with_settings(
+                    &osc::QP,
+                    &osc::solver::KKT,
+                    ActiveSetSettings {
+                        warm_start: true,
+                        ..ActiveSetSettings::from(limits)
+                    },
+                    IpmSettings {
+                        warm_start: true,
+                        ..IpmSettings::from(limits)
+                    },
+                )?)
             }
         };
         let mut posture = [0.0; osc::NJ];

@@ -7,9 +7,10 @@
 //! a lateral push on the pelvis; every tick's sensors, estimated state, reference and OSC QP
 //! (`OscController::values`) are recorded.
 //!
-//! - *OSC solve alone*: every recorded QP, in order, solved by the generated IPM warm-started
-//!   (what the controller runs), the generated IPM cold, and Clarabel with in-place updates; the
-//!   three interleaved QP by QP, each solve timed on its own, [`SOLVE_PASSES`] passes (fresh
+//! - *OSC solve alone*: every recorded QP, in order, solved by the generated active-set solver
+//!   (what the controller runs; its "warm start retried cold" column counts its fallbacks to the
+//!   IPM), the generated IPM warm-started and cold, and Clarabel with in-place updates; all
+//!   interleaved QP by QP, each solve timed on its own, [`SOLVE_PASSES`] passes (fresh
 //!   solvers per pass). Objectives are compared with Clarabel's (worst `|df| / max(1, |f|)`,
 //!   and the largest motor-torque difference), and the generated solutions' primal residual and
 //!   duality gap on the original data given. Two diagnostic rows: the warm IPM without Ruiz
@@ -30,6 +31,7 @@
 mod qp_metrics;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
+use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::ldl::Ldl;
@@ -141,7 +143,7 @@ fn record() -> (Vec<Record>, [f64; NQ], [f64; NV]) {
     let mut iters: Vec<u32> = records.iter().map(|r| r.iterations).collect();
     iters.sort_unstable();
     println!(
-        "recording: MuJoCo Cassie closed loop {RECORD_S} s ({n_ticks} ticks, OSC on the generated IPM, estimated state),\n  \
+        "recording: MuJoCo Cassie closed loop {RECORD_S} s ({n_ticks} ticks, OSC on the generated active-set solver, estimated state),\n  \
          lateral CoM sway +-{:.0} cm at {SWAY_HZ} Hz (fade-in {} s), push {:?} N at {PUSH_T_S} s for {PUSH_DURATION_S} s;\n  \
          CoM sway-axis error (true) RMS {:.1} mm, max {:.1} mm; OSC failures {failures}; IPM iterations median {}, max {}",
         100.0 * SWAY_AMPLITUDE_M,
@@ -224,7 +226,27 @@ fn generated_solver(warm: bool, equilibrate: bool) -> IpmSolver {
     IpmSolver::with_settings(&osc::QP, &osc::solver::KKT, settings).expect("ipm setup")
 }
 
-/// OSC QP solve alone: generated warm, generated cold, Clarabel, interleaved QP by QP.
+/// The controller's OSC solver (`runtime::osc::OscController::new`): the active set, both
+/// phases warm-started.
+fn active_set_solver() -> ActiveSetSolver {
+    let limits = Limits::default();
+    ActiveSetSolver::with_settings(
+        &osc::QP,
+        &osc::solver::KKT,
+        ActiveSetSettings {
+            warm_start: true,
+            ..ActiveSetSettings::from(limits)
+        },
+        IpmSettings {
+            warm_start: true,
+            ..IpmSettings::from(limits)
+        },
+    )
+    .expect("active-set setup")
+}
+
+/// OSC QP solve alone: the active set (the controller's), generated IPM warm and cold, Clarabel,
+/// interleaved QP by QP.
 fn solve_alone(records: &[Record]) {
     let s = &osc::QP;
     let mut rows = [
@@ -233,6 +255,7 @@ fn solve_alone(records: &[Record]) {
         Timing::new("clarabel (in-place update)", 0),
         Timing::new("diag: generated warm, no equil.", 0),
         Timing::new("diag: generated warm, alone", 0),
+        Timing::new("active set (controller)", 0),
     ];
     for pass in 0..SOLVE_PASSES {
         let mut ipm = [
@@ -242,8 +265,27 @@ fn solve_alone(records: &[Record]) {
         ];
         let mut clarabel =
             ClarabelQp::new(s, &records[0].values, Limits::default()).expect("clarabel setup");
+        let mut active = active_set_solver();
         for r in records {
             let v = &r.values;
+            let start = Instant::now();
+            let info = active.solve(black_box(v)).expect("active-set solve");
+            let us = start.elapsed().as_secs_f64() * 1e6;
+            let row = &mut rows[5];
+            row.us.push(us);
+            if pass == 0 {
+                let st = active.stats();
+                row.objective.push(info.objective);
+                row.tau.push(tau_of(active.x()));
+                row.iterations.push(info.iterations);
+                row.factorizations.push(st.factorizations);
+                row.failures += usize::from(!info.status.is_usable());
+                // (For this row: solves handed to the interior-point fallback.)
+                row.retried_cold += usize::from(st.path == ActiveSetPath::Fallback);
+                let (p, g) = primal_and_gap(s, v, active.x(), active.z());
+                row.primal = row.primal.max(p);
+                row.gap = row.gap.max(g);
+            }
             for (k, solver) in ipm.iter_mut().enumerate() {
                 let start = Instant::now();
                 let info = solver.solve(black_box(v)).expect("ipm solve");
@@ -353,7 +395,11 @@ fn solve_alone(records: &[Record]) {
             dtau
         );
     }
-    for r in rows[..4].iter().filter(|r| !r.name.starts_with("clarabel")) {
+    for r in rows[..4]
+        .iter()
+        .chain(&rows[5..])
+        .filter(|r| !r.name.starts_with("clarabel"))
+    {
         let mut iters = r.iterations.clone();
         iters.sort_unstable();
         println!(
@@ -397,11 +443,13 @@ fn solve_alone(records: &[Record]) {
         iters(&rows[1]),
         rows[1].median() - iters(&rows[1]) * per_iter,
     );
-    let (warm, cold) = (rows[0].median(), rows[1].median());
+    let (active, warm, cold) = (rows[5].median(), rows[0].median(), rows[1].median());
+    let verdict = |t: f64| if t <= TARGET_US { "met" } else { "NOT met" };
     println!(
-        "  target: OSC solve median <= {TARGET_US:.0} us with the generated solver: warm {warm:.1} us -> {}; cold {cold:.1} us -> {}",
-        if warm <= TARGET_US { "met" } else { "NOT met" },
-        if cold <= TARGET_US { "met" } else { "NOT met" },
+        "  target: OSC solve median <= {TARGET_US:.0} us with the generated solver: active set (controller) {active:.1} us -> {}; IPM warm {warm:.1} us -> {}; IPM cold {cold:.1} us -> {}",
+        verdict(active),
+        verdict(warm),
+        verdict(cold),
     );
 }
 

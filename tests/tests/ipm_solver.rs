@@ -1211,3 +1211,70 @@ fn active_set_time_budget_and_iteration_cap() {
     );
     assert!((again.objective - info.objective).abs() <= 1e-6 * info.objective.abs().max(1.0));
 }
+
+/// The OSC QP (the controller's solver is the active set too): a drifting 1 kHz-like sequence of
+/// states near the keyframe, double support then single support with a swing acceleration, as
+/// `OscController` assembles it; every QP solved warm in order and compared with Clarabel to
+/// the 1e-6 bounds, with at most 5 % handed to the fallback.
+#[test]
+fn active_set_on_an_osc_qp_sequence() {
+    use cassie_generated::cassie::{KEYFRAME_Q, NQ, NV, Tick};
+    use runtime::osc::{OscController, OscReference};
+    use runtime::scenario::SolverChoice;
+    let s = &cassie_generated::osc::QP;
+    let tables = &cassie_generated::osc::solver::KKT;
+    let q0 = KEYFRAME_Q;
+    let mut osc = OscController::new(SolverChoice::Clarabel, &q0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(0x05c);
+    let mut dq = [0.0f64; NQ];
+    let mut v = [0.0f64; NV];
+    let mut t0 = Tick::new();
+    t0.evaluate(&q0, &[0.0; NV]);
+    let (mut solver, mut clarabel) = (active_set(s, tables, true), None);
+    let (mut failures, mut fallbacks) = (Vec::new(), 0);
+    let mut worst = Worst::default();
+    let ticks = 200;
+    for k in 0..ticks {
+        // Joint angles (not the floating base's quaternion) and velocities drift.
+        for i in 7..NQ {
+            dq[i] = (dq[i] + rng.random_range(-2e-3..2e-3)).clamp(-0.05, 0.05);
+        }
+        for x in v.iter_mut() {
+            *x = (*x + rng.random_range(-0.02..0.02)).clamp(-0.3, 0.3);
+        }
+        let q: [f64; NQ] = std::array::from_fn(|i| q0[i] + dq[i]);
+        let t = k as f64 * 1e-3;
+        let a = 0.5 * (6.0 * t).sin();
+        let mut r = OscReference::double_support(
+            [t0.com[0], t0.com[1] + 0.01 * a],
+            [0.0, 0.06 * a],
+            [0.0, a],
+            t0.pelvis_pos[2],
+            0.0,
+        );
+        if k >= ticks / 2 {
+            // Right foot in swing, lifting.
+            r.stance = [true, false];
+            for p in 2..4 {
+                r.contact_acc[3 * p + 2] = 2.0;
+            }
+        }
+        osc.tick(t, &q, &v, &r);
+        let values = osc.values().clone();
+        let cl =
+            clarabel.get_or_insert_with(|| ClarabelQp::new(s, &values, Limits::default()).unwrap());
+        worst.add(compare(
+            &format!("osc tick {k}"),
+            s,
+            &values,
+            &mut solver,
+            cl,
+            &mut failures,
+        ));
+        fallbacks += usize::from(solver.stats().path == ActiveSetPath::Fallback);
+    }
+    worst.report("active set, OSC sequence");
+    println!("{fallbacks} of {ticks} OSC solves fell back");
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+    assert!(fallbacks * 20 <= ticks, "{fallbacks} of {ticks} fell back");
+}
