@@ -262,12 +262,11 @@ fn switches_to_stepping_to_avoid_and_back_to_standing() {
     //
     // What follows that return is not asserted: the stepping in place leaves the feet 7 cm
     // apart, and standing on that stance is marginal. The OSC does not realise the planned CoP
-    // there (measured at 11.2 s of a drifting run: planned y 0.045, realised 0.012 from equal foot
-    // loads), so
-    // whether the CoM settles or drifts until the monitor steps again (11.5 s) depends on
-    // rounding-level differences. The nominal run settled with the IPM, drifted and stepped
-    // again with the active set on the MPC alone, and settles again with it on the OSC too;
-    // `cassie-avoid sweep` shows both among the variants. Either way the run must not fall
+    // there (measured at 11.2 s of a drifting run: planned y 0.045, realised 0.012 from equal
+    // foot loads), so whether the CoM settles or drifts until the monitor steps again (11.5 s)
+    // depends on rounding-level differences. The nominal run settled with the IPM, drifted and
+    // stepped again with the active set on the MPC alone, and settles again with it on the OSC
+    // too; `cassie-avoid sweep` shows both among the variants. Either way the run must not fall
     // (asserted above): re-stepping is the monitor working as designed.
     let sw = &s.mode_switches;
     assert!(sw.len() >= 2, "{sw:?}");
