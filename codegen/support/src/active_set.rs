@@ -29,10 +29,12 @@
 //! a solve, never its outcome class.
 //!
 //! # Start
-//! Warm (the default of the runtime): the working set of the last usable solve. Cold: the
-//! equality rows alone.
+//! Warm (the default of the runtime): the working set of the last usable solve, moved one node
+//! forward after [`ActiveSetSolver::shift_horizon`]; a warm fallback starts the IPM from the
+//! last usable solution. Cold: the equality rows alone (on the STAND MPC that ends in the
+//! fallback for about half of the QPs; warm, for 14 of 3200).
 //!
-//! The solve allocates nothing: every buffer is sized in [`ActiveSetSolver::new`].
+//! The solve allocates nothing: every buffer is sized in [`ActiveSetSolver::with_settings`].
 
 // Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
 #![allow(clippy::needless_range_loop)]
@@ -50,7 +52,9 @@ pub struct ActiveSetSettings {
     pub max_iter: u32,
     /// Start from the last usable solve's working set.
     pub warm_start: bool,
-    /// Static regularisation of the KKT diagonal, relative to `max(1, max |P_ii|)`.
+    /// Static regularisation of the KKT diagonal, relative to `max(1, max |P_ii|)`. Small,
+    /// because refinement converges at about `reg |K^-1|` per step: on the MPC QPs (`P_ii` up to
+    /// 5000) 1e-11 left 4 steps at a 0.07 ratio and residuals of 1e-8; 1e-15 needs 0-2.
     pub reg: f64,
     /// Refinement steps per KKT solve, and their stop rule, per block of the residual:
     /// stationarity `<= abstol + reltol max(1, |q|)`, constraints `<= abstol + reltol max(1, |b|)`.
