@@ -258,21 +258,21 @@ fn switches_to_stepping_to_avoid_and_back_to_standing() {
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
     // Stand -> step when rho_input crosses theta_ub (measured 4.0 s; reduced model 4.4 s), then
-    // step -> stand once the obstacle has passed (measured 10.4 s; reduced 12.4 s).
+    // step -> stand once the obstacle has passed (measured 10.4 s; reduced 12.4 s), and the run
+    // ends standing.
     //
-    // What follows that return is not asserted: the stepping in place leaves the feet 7 cm
-    // apart, and standing on that stance is marginal. The OSC does not realise the planned CoP
-    // there (measured at 11.2 s of a drifting run: planned y 0.045, realised 0.012 from equal
-    // foot loads), so whether the CoM settles or drifts until the monitor steps again (11.5 s)
-    // depends on rounding-level differences. The nominal run settled with the IPM, drifted and
-    // stepped again with the active set on the MPC alone, and settles again with it on the OSC
-    // too; `cassie-avoid sweep` shows both among the variants. Either way the run must not fall
-    // (asserted above): re-stepping is the monitor working as designed.
+    // That last part is fragile: the stepping in place leaves the feet 7 cm apart, and on that
+    // stance the OSC does not realise the planned CoP (measured at 11.2 s of a run that drifted:
+    // planned y 0.045, realised 0.012 from equal foot loads). With the active set on the MPC
+    // alone the nominal run drifted and stepped again at 11.5 s; `cassie-avoid sweep` shows such
+    // variants. README, "Not yet".
     let sw = &s.mode_switches;
     assert!(sw.len() >= 2, "{sw:?}");
     assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
     assert!((3.0..6.0).contains(&sw[0].t_s), "{sw:?}");
     assert_eq!((sw[1].from, sw[1].to), (Mode::Step, Mode::Stand), "{sw:?}");
     assert!((8.0..13.0).contains(&sw[1].t_s), "{sw:?}");
+    let last = sw.last().expect("two switches");
+    assert_eq!((last.from, last.to), (Mode::Step, Mode::Stand), "{sw:?}");
     assert!(s.max_rho_input > s.theta_ub);
 }
