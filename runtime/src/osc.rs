@@ -17,10 +17,7 @@ use crate::scenario::SolverChoice;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
 use cassie_support::clarabel_backend::Limits;
-use cassie_support::ipm::IpmSettings;
-use cassie_support::{
-    ActiveSetSettings, ActiveSetSolver, ClarabelQp, QpSolver, QpValues, SolveError,
-};
+use cassie_support::{ActiveSetSolver, ClarabelQp, QpSolver, QpValues, SolveError};
 use nalgebra::{Matrix3, Rotation3};
 
 /// Motors.
@@ -132,20 +129,11 @@ impl OscController {
                 Box::new(ClarabelQp::new(&osc::QP, &values, Limits::default())?)
             }
             SolverChoice::Generated => {
-                // Consecutive 1 kHz QPs are close: both phases warm-start (the working set of
-                // the last tick; the fallback from its solution).
-                let limits = Limits::default();
-                Box::new(ActiveSetSolver::with_settings(
+                // Consecutive 1 kHz QPs are close.
+                Box::new(ActiveSetSolver::warm_started(
                     &osc::QP,
                     &osc::solver::KKT,
-                    ActiveSetSettings {
-                        warm_start: true,
-                        ..ActiveSetSettings::from(limits)
-                    },
-                    IpmSettings {
-                        warm_start: true,
-                        ..IpmSettings::from(limits)
-                    },
+                    Limits::default(),
                 )?)
             }
         };

@@ -15,11 +15,9 @@ use crate::scenario::{
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::diag::LocatedErrors;
-use cassie_support::ipm::IpmSettings;
 use cassie_support::mpc::{StanceSide, VariantKind};
 use cassie_support::{
-    ActiveSetSettings, ActiveSetSolver, ClarabelQp, MpcPlan, QpSolver, QpValues, SolveError,
-    SolveInfo,
+    ActiveSetSolver, ClarabelQp, MpcPlan, QpSolver, QpValues, SolveError, SolveInfo,
 };
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
@@ -73,23 +71,11 @@ impl MpcSolver {
                     qp: mpc.structure.name,
                     reason: "no generated solver tables for this instance".into(),
                 })?;
-                // Consecutive 200 Hz solves of one instance differ a little: both phases start
-                // from the previous solve (its working set; the fallback from its solution).
-                // Warm starting changes the cost of a solve, never its outcome class.
-                let limits = Limits::default();
-                let settings = ActiveSetSettings {
-                    warm_start: true,
-                    ..ActiveSetSettings::from(limits)
-                };
-                let fallback = IpmSettings {
-                    warm_start: true,
-                    ..IpmSettings::from(limits)
-                };
-                Box::new(ActiveSetSolver::with_settings(
+                // Consecutive 200 Hz solves of one instance differ a little.
+                Box::new(ActiveSetSolver::warm_started(
                     &mpc.structure,
                     tables,
-                    settings,
-                    fallback,
+                    Limits::default(),
                 )?)
             }
         };

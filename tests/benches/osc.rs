@@ -31,7 +31,7 @@
 mod qp_metrics;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
-use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
+use cassie_support::active_set::{ActiveSetPath, ActiveSetSolver};
 use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::ldl::Ldl;
@@ -229,20 +229,8 @@ fn generated_solver(warm: bool, equilibrate: bool) -> IpmSolver {
 /// The controller's OSC solver (`runtime::osc::OscController::new`): the active set, both
 /// phases warm-started.
 fn active_set_solver() -> ActiveSetSolver {
-    let limits = Limits::default();
-    ActiveSetSolver::with_settings(
-        &osc::QP,
-        &osc::solver::KKT,
-        ActiveSetSettings {
-            warm_start: true,
-            ..ActiveSetSettings::from(limits)
-        },
-        IpmSettings {
-            warm_start: true,
-            ..IpmSettings::from(limits)
-        },
-    )
-    .expect("active-set setup")
+    ActiveSetSolver::warm_started(&osc::QP, &osc::solver::KKT, Limits::default())
+        .expect("active-set setup")
 }
 
 /// OSC QP solve alone: the active set (the controller's), generated IPM warm and cold, Clarabel,

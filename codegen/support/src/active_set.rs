@@ -40,7 +40,9 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::clarabel_backend::{Limits, SolveError, SolveInfo, SolveStatus};
-use crate::ipm::{IpmSettings, IpmSolver, KktTables, QpSolver, dot, inf_norm, sym_mul};
+use crate::ipm::{
+    IpmSettings, IpmSolver, KktTables, QpSolver, check_values, dot, inf_norm, sym_mul,
+};
 use crate::ldl::Ldl;
 use crate::qp::{QpStructure, QpValues};
 use std::time::Instant;
@@ -189,6 +191,26 @@ impl ActiveSetSolver {
         Self::with_settings(structure, tables, limits.into(), limits.into())
     }
 
+    /// The closed loops' solver: the time budget and tolerance of `limits`, both phases
+    /// warm-started (the working set of the last solve; the fallback from its solution).
+    /// Consecutive MPC or OSC QPs differ little, so most solves are one factorisation; warm
+    /// starting changes the cost of a solve, never its outcome class.
+    pub fn warm_started(
+        structure: &'static QpStructure,
+        tables: &'static KktTables,
+        limits: Limits,
+    ) -> Result<Self, SolveError> {
+        let settings = ActiveSetSettings {
+            warm_start: true,
+            ..ActiveSetSettings::from(limits)
+        };
+        let fallback = IpmSettings {
+            warm_start: true,
+            ..IpmSettings::from(limits)
+        };
+        Self::with_settings(structure, tables, settings, fallback)
+    }
+
     pub fn with_settings(
         structure: &'static QpStructure,
         tables: &'static KktTables,
@@ -321,23 +343,7 @@ impl ActiveSetSolver {
     /// Solves the QP with these values. Allocates nothing.
     pub fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
         let s = self.structure;
-        let qp = s.name;
-        if values.p.len() != s.p_nnz()
-            || values.q.len() != s.n
-            || values.a.len() != s.a_nnz()
-            || values.b.len() != s.m
-        {
-            return Err(SolveError::BadStructure {
-                qp,
-                reason: String::from("values do not match the structure's dimensions"),
-            });
-        }
-        if !values.all_finite() {
-            return Err(SolveError::NonFinite {
-                qp,
-                what: "QP data",
-            });
-        }
+        check_values(s, values)?;
         let start = Instant::now();
         let warm = self.settings.warm_start && self.warm_available;
         if !warm {

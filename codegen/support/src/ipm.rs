@@ -376,6 +376,29 @@ impl QpSolver for ClarabelQp {
     }
 }
 
+/// The typed refusal of values that do not fit `s` or are not finite (shared by the generated
+/// solvers' `solve`).
+pub(crate) fn check_values(s: &QpStructure, values: &QpValues) -> Result<(), SolveError> {
+    let qp = s.name;
+    if values.p.len() != s.p_nnz()
+        || values.q.len() != s.n
+        || values.a.len() != s.a_nnz()
+        || values.b.len() != s.m
+    {
+        return Err(SolveError::BadStructure {
+            qp,
+            reason: String::from("values do not match the structure's dimensions"),
+        });
+    }
+    if !values.all_finite() {
+        return Err(SolveError::NonFinite {
+            qp,
+            what: "QP data",
+        });
+    }
+    Ok(())
+}
+
 /// The KKT matrix of one structure: values, factors and the refinement work space (all in the
 /// permuted ordering).
 #[derive(Debug)]
@@ -921,23 +944,7 @@ impl IpmSolver {
     /// Solves the QP with these values. Allocates nothing.
     pub fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
         let s = self.structure;
-        let qp = s.name;
-        if values.p.len() != s.p_nnz()
-            || values.q.len() != s.n
-            || values.a.len() != s.a_nnz()
-            || values.b.len() != s.m
-        {
-            return Err(SolveError::BadStructure {
-                qp,
-                reason: String::from("values do not match the structure's dimensions"),
-            });
-        }
-        if !values.all_finite() {
-            return Err(SolveError::NonFinite {
-                qp,
-                what: "QP data",
-            });
-        }
+        check_values(s, values)?;
         let start = Instant::now();
         self.normq = inf_norm(&values.q);
         self.normb = inf_norm(&values.b);
