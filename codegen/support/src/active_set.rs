@@ -142,7 +142,6 @@ pub struct ActiveSetSolver {
     row_ent: Vec<usize>,
     p_diag: Vec<f64>,
     diag: Vec<f64>,
-    rhs: Vec<f64>,
     sol: Vec<f64>,
     res: Vec<f64>,
     px: Vec<f64>,
@@ -254,7 +253,6 @@ impl ActiveSetSolver {
             row_ent,
             p_diag: vec![0.0; n],
             diag: vec![0.0; nk],
-            rhs: vec![0.0; nk],
             sol: vec![0.0; nk],
             res: vec![0.0; nk],
             px: vec![0.0; n],
@@ -513,13 +511,13 @@ impl ActiveSetSolver {
         {
             return false;
         }
+        // Right-hand side `[-q; b_W]`, solved in place.
         for i in 0..n {
-            self.rhs[iperm[i]] = -v.q[i];
+            self.sol[iperm[i]] = -v.q[i];
         }
         for r in 0..m {
-            self.rhs[iperm[n + r]] = if self.active[r] { v.b[r] } else { 0.0 };
+            self.sol[iperm[n + r]] = if self.active[r] { v.b[r] } else { 0.0 };
         }
-        self.sol.copy_from_slice(&self.rhs);
         self.ldl.solve(&mut self.sol);
         for i in 0..n {
             self.x[i] = self.sol[iperm[i]];
@@ -563,7 +561,7 @@ impl ActiveSetSolver {
         true
     }
 
-    /// `res = rhs - K x` for the unregularised working-set matrix (permuted order); refreshes
+    /// `res = [-q; b_W] - K [x; z]` for the unregularised working-set matrix (permuted order); refreshes
     /// `ax` (all rows) and `px`, `atz`. Returns the infinity norms of its stationarity and
     /// constraint blocks.
     fn residual(&mut self, v: &QpValues) -> (f64, f64) {
