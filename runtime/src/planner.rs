@@ -33,7 +33,7 @@ fn stance_side(s: Side) -> StanceSide {
     }
 }
 
-/// One generated MPC bound to its own Clarabel instance and preallocated data.
+/// One generated MPC bound to its own QP solver (generated or Clarabel) and preallocated data.
 pub struct MpcSolver {
     pub mpc: &'static Mpc,
     qp: Box<dyn QpSolver + Send>,
@@ -436,7 +436,11 @@ impl Planner {
             Which::Stand => &self.stand,
             Which::Step(i) => &self.steps[i],
         };
-        let (qp, fallback) = (solver.mpc.structure.name, solver.qp.fell_back());
+        // A refused solve (`Err`) ran no solver: the fallback flag would be the previous one's.
+        let (qp, fallback) = (
+            solver.mpc.structure.name,
+            res.is_ok() && solver.qp.fell_back(),
+        );
         let (ok, time_us, iterations) = match res {
             Ok(info) => (info.status.is_usable(), info.time_s * 1e6, info.iterations),
             Err(_) => (false, 0.0, 0),
