@@ -1,4 +1,4 @@
-//! QP families in the public benchmark format (`../shared/qp-benchmarks/*.json`):
+//! QP families in the public benchmark format (`assets/qp-benchmarks/*.json`):
 //! `{"name", "form", "P", "q", "G", "h"}` with dense `P` (n x n) and `G` (m x n), meaning
 //! `min 0.5 x'Px + q'x  s.t.  G x <= h`. A family is the set of files whose names differ only in a
 //! trailing number; its pattern is the union over instances, so one solver serves all of them.
@@ -303,7 +303,7 @@ pub fn run(paths: &[PathBuf], repeats: usize) -> Result<(String, bool), FamilyEr
     Ok((text, ok))
 }
 
-/// Default location of the public benchmark instances, beside the workspace.
+/// Default location of the public benchmark instances (vendored under `assets/`).
 pub fn default_benchmark_dir(root: &Path) -> PathBuf {
-    root.join("../shared/qp-benchmarks")
+    root.join("assets/qp-benchmarks")
 }

@@ -1,4 +1,4 @@
-//! MuJoCo simulation of the full Cassie model (`../shared/models/agility_cassie/scene.xml`):
+//! MuJoCo simulation of the full Cassie model (`assets/agility_cassie/scene.xml`):
 //! lockstep physics, the sensors the real robot has, ground truth in the reduced-model
 //! coordinates of [`cassie_generated::cassie`], pushes, fall detection and measured ground
 //! reaction forces.
@@ -79,8 +79,8 @@ pub const FALL_HEIGHT_M: f64 = 0.55;
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     #[error(
-        "Cassie MuJoCo model not found at {} (expected ../shared/models/agility_cassie/scene.xml \
-         relative to the workspace root, or pass another path)",
+        "Cassie MuJoCo model not found at {} (the repository vendors it as \
+         assets/agility_cassie/scene.xml; or pass another path)",
         path.display()
     )]
     NotFound { path: PathBuf },
@@ -249,12 +249,12 @@ impl std::fmt::Debug for CassieSim {
 }
 
 /// Default location of `scene.xml`: `CASSIE_MODEL_DIR` if set, else
-/// `<workspace root>/../shared/models/agility_cassie/scene.xml`.
+/// `<workspace root>/assets/agility_cassie/scene.xml` (vendored).
 pub fn default_scene_path() -> PathBuf {
     match std::env::var_os("CASSIE_MODEL_DIR") {
         Some(dir) => PathBuf::from(dir).join("scene.xml"),
         None => Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/models/agility_cassie/scene.xml"),
+            .join("../assets/agility_cassie/scene.xml"),
     }
 }
 

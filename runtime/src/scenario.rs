@@ -233,7 +233,7 @@ pub struct Sway {
 /// Options of the MuJoCo backend (`[mujoco]`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct MujocoOptions {
-    /// Scene file; `None`: `../shared/models/agility_cassie/scene.xml` from the workspace root.
+    /// Scene file; `None`: the vendored `assets/agility_cassie/scene.xml`.
     pub model: Option<String>,
     pub state: StateSource,
     /// Commanded pelvis height while standing.

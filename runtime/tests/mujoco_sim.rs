@@ -1,5 +1,5 @@
 //! The MuJoCo simulator side (`runtime::mujoco_sim`) and the contact-aided estimator
-//! (`runtime::estimator`), run for real on `../shared/models/agility_cassie/scene.xml`. These
+//! (`runtime::estimator`), run for real on `assets/agility_cassie/scene.xml`. These
 //! tests never skip: without MuJoCo the binary does not link, without the model `load` fails
 //! with a message saying where it looked.
 

@@ -5,7 +5,7 @@
 //!
 //! Groups:
 //! - the QP sequence of the mode-switch scenario (reduced model), one group per MPC instance;
-//! - the `LIPMWALK` and `WHLIPBAL` families of `../shared/qp-benchmarks` (structure built from
+//! - the `LIPMWALK` and `WHLIPBAL` families of `assets/qp-benchmarks` (structure built from
 //!   the family's pattern, as `cassie-codegen qp-family` does).
 //!
 //! Each group is timed *cold* (every QP solved from scratch: OSQP without warm start; Clarabel

@@ -1,6 +1,6 @@
 //! The interior-point solver over generation-time KKT tables (`cassie_support::ipm`) agrees
 //! with Clarabel on the generated MPC instances and on every public benchmark instance in
-//! `../shared/qp-benchmarks`, reports infeasible instances as such, and allocates nothing.
+//! `assets/qp-benchmarks`, reports infeasible instances as such, and allocates nothing.
 //!
 //! Accuracy is measured on the original data, for both solvers, as
 //! - relative objective difference `|f - f_clarabel| / max(1, |f_clarabel|) <= 1e-6`;

@@ -15,11 +15,11 @@ fn workspace_root() -> PathBuf {
         .to_path_buf()
 }
 
-/// The Cassie model folder: `CASSIE_MODEL_DIR` if set, else `<root>/../shared/models/agility_cassie`.
+/// The Cassie model folder: `CASSIE_MODEL_DIR` if set, else `<root>/assets/agility_cassie`.
 fn model_dir() -> PathBuf {
     match std::env::var_os("CASSIE_MODEL_DIR") {
         Some(dir) => PathBuf::from(dir),
-        None => workspace_root().join("../shared/models/agility_cassie"),
+        None => workspace_root().join("assets/agility_cassie"),
     }
 }
 
@@ -28,7 +28,7 @@ fn load_scene() -> MjModel {
     let scene = model_dir().join("scene.xml");
     assert!(
         scene.is_file(),
-        "Cassie model not found at {} (set CASSIE_MODEL_DIR or put ../shared beside the workspace)",
+        "Cassie model not found at {} (set CASSIE_MODEL_DIR; the repository vendors it under assets/)",
         scene.display()
     );
     MjModel::from_xml(&scene).unwrap_or_else(|e| panic!("loading {}: {e:?}", scene.display()))

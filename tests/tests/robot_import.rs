@@ -68,14 +68,14 @@ fn import_variant(
     std::fs::create_dir_all(dir.join("specs/robot")).expect("scratch dir");
     let recipe = std::fs::read_to_string(root().join(RECIPE)).expect("recipe");
     let mut recipe = recipe.replace(
-        "mjcf = \"../shared/models/agility_cassie/cassie.xml\"",
+        "mjcf = \"assets/agility_cassie/cassie.xml\"",
         &format!(
             "mjcf = \"{}\"",
             if mjcf.is_some() {
                 "model.xml".to_string()
             } else {
                 root()
-                    .join("../shared/models/agility_cassie/cassie.xml")
+                    .join("assets/agility_cassie/cassie.xml")
                     .display()
                     .to_string()
             }

@@ -5,7 +5,7 @@
 //! `generate` rewrites generated files whose bytes changed; `check` writes nothing and exits 1,
 //! naming each stale file and the command to run, when committed code does not match the specs.
 //! `qp-family` builds the structure-specialised solver of each QP family in the benchmark JSON
-//! format (default: ../shared/qp-benchmarks), solves every instance with it and with Clarabel,
+//! format (default: assets/qp-benchmarks), solves every instance with it and with Clarabel,
 //! and prints accuracy and timing; it exits 1 if an instance misses the 1e-6 bounds.
 
 use std::path::PathBuf;

@@ -14,12 +14,12 @@ use mujoco_rs::prelude::*;
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use std::path::{Path, PathBuf};
 
-/// The Cassie model folder: `CASSIE_MODEL_DIR` if set, else `<root>/../shared/models/agility_cassie`
+/// The Cassie model folder: `CASSIE_MODEL_DIR` if set, else `<root>/assets/agility_cassie`
 /// (as in `mujoco_smoke.rs`).
 pub fn model_dir() -> PathBuf {
     match std::env::var_os("CASSIE_MODEL_DIR") {
         Some(dir) => PathBuf::from(dir),
-        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/models/agility_cassie"),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/agility_cassie"),
     }
 }
 
@@ -28,7 +28,7 @@ pub fn load_scene() -> MjModel {
     let scene = model_dir().join("scene.xml");
     assert!(
         scene.is_file(),
-        "Cassie model not found at {} (set CASSIE_MODEL_DIR or put ../shared beside the workspace)",
+        "Cassie model not found at {} (set CASSIE_MODEL_DIR; the repository vendors it under assets/)",
         scene.display()
     );
     MjModel::from_xml(&scene).unwrap_or_else(|e| panic!("loading {}: {e:?}", scene.display()))
