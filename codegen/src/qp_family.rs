@@ -9,8 +9,8 @@
 //! Clarabel, and reports accuracy and timing: `cassie-codegen qp-family <file or dir>...`.
 
 use crate::kkt::{KktSymbolic, QpPattern, dense_values, leak_dense_structure};
+use cassie_support::Limits;
 use cassie_support::active_set::ActiveSetPath;
-use cassie_support::clarabel_backend::Limits;
 use cassie_support::{ActiveSetSolver, ClarabelQp, QpStructure, QpValues};
 use serde::Deserialize;
 use std::path::{Path, PathBuf};

@@ -253,8 +253,7 @@ impl std::fmt::Debug for CassieSim {
 pub fn default_scene_path() -> PathBuf {
     match std::env::var_os("CASSIE_MODEL_DIR") {
         Some(dir) => PathBuf::from(dir).join("scene.xml"),
-        None => Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../assets/agility_cassie/scene.xml"),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/agility_cassie/scene.xml"),
     }
 }
 

@@ -16,7 +16,7 @@ pub use crate::log::OscStatus;
 use crate::scenario::SolverChoice;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
-use cassie_support::clarabel_backend::Limits;
+use cassie_support::Limits;
 use cassie_support::{ActiveSetSolver, ClarabelQp, QpSolver, QpValues, SolveError};
 use nalgebra::{Matrix3, Rotation3};
 

@@ -13,7 +13,7 @@ use crate::scenario::{
     Command, LateralReference, Linearization, Scenario, SolverChoice, StartMode, Target,
 };
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
-use cassie_support::clarabel_backend::Limits;
+use cassie_support::Limits;
 use cassie_support::diag::LocatedErrors;
 use cassie_support::mpc::{StanceSide, VariantKind};
 use cassie_support::{

@@ -28,8 +28,8 @@
 mod qp_metrics;
 use cassie_codegen::kkt::dense_values;
 use cassie_codegen::qp_family;
+use cassie_support::Limits;
 use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
-use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::{ClarabelQp, IpmSolver, KktTables, QpStructure, QpValues};
 use osqp::{CscMatrix, Problem, Settings, Status};

@@ -31,8 +31,8 @@
 mod qp_metrics;
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
+use cassie_support::Limits;
 use cassie_support::active_set::{ActiveSetPath, ActiveSetSolver};
-use cassie_support::clarabel_backend::Limits;
 use cassie_support::ipm::IpmSettings;
 use cassie_support::ldl::Ldl;
 use cassie_support::{ClarabelQp, IpmSolver, QpValues};

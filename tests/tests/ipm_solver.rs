@@ -20,9 +20,10 @@ use cassie_codegen::kkt::{
     KktSymbolic, Ordering, QpPattern, dense_values, leak_dense_structure, reduced_form_stats,
 };
 use cassie_generated::mpc::{Mpc, STAND};
+use cassie_support::Limits;
+use cassie_support::QpSolver;
 use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
-use cassie_support::clarabel_backend::Limits;
-use cassie_support::ipm::{IpmSettings, IpmSolver, KktTables, QpSolver};
+use cassie_support::ipm::{IpmSettings, IpmSolver, KktTables};
 use cassie_support::{ClarabelQp, QpStructure, QpValues, SolveStatus};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

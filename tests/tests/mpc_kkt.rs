@@ -24,7 +24,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use cassie_generated::mpc::{Mpc, Plan, STAND};
-use cassie_support::clarabel_backend::Limits;
+use cassie_support::Limits;
 use cassie_support::{ClarabelQp, QpValues, SolveStatus};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

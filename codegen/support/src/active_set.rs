@@ -39,12 +39,10 @@
 // Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
 #![allow(clippy::needless_range_loop)]
 
-use crate::clarabel_backend::{Limits, SolveError, SolveInfo, SolveStatus};
-use crate::ipm::{
-    IpmSettings, IpmSolver, KktTables, QpSolver, check_values, dot, inf_norm, sym_mul,
-};
+use crate::ipm::{IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, sym_mul};
 use crate::ldl::Ldl;
 use crate::qp::{QpStructure, QpValues};
+use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
 use std::time::Instant;
 
 /// Settings of the active-set phase; the fallback has its own [`IpmSettings`].
@@ -181,7 +179,7 @@ impl From<Limits> for ActiveSetSettings {
 
 impl ActiveSetSolver {
     /// A solver with the time budget and tolerance of `limits` for both phases (the arguments
-    /// of [`crate::ClarabelQp::new`], so callers can switch between the two).
+    /// of `ClarabelQp::new`, so callers can switch between the two).
     pub fn with_limits(
         structure: &'static QpStructure,
         tables: &'static KktTables,

@@ -5,87 +5,13 @@
 //! constructor enforces; otherwise Clarabel would reject updates.
 
 use crate::qp::{QpStructure, QpValues};
+use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{
     DefaultSettings, DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT,
     SolverStatus, SupportedConeT, ZeroConeT,
 };
 use std::time::Instant;
-
-/// Outcome class of a solve.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum SolveStatus {
-    Solved,
-    /// Converged to reduced accuracy: usable, but flagged.
-    AlmostSolved,
-    MaxIterations,
-    TimeLimit,
-    PrimalInfeasible,
-    DualInfeasible,
-    NumericalError,
-}
-
-impl SolveStatus {
-    pub fn is_usable(self) -> bool {
-        matches!(self, SolveStatus::Solved | SolveStatus::AlmostSolved)
-    }
-    pub fn as_str(self) -> &'static str {
-        match self {
-            SolveStatus::Solved => "solved",
-            SolveStatus::AlmostSolved => "almost_solved",
-            SolveStatus::MaxIterations => "max_iterations",
-            SolveStatus::TimeLimit => "time_limit",
-            SolveStatus::PrimalInfeasible => "primal_infeasible",
-            SolveStatus::DualInfeasible => "dual_infeasible",
-            SolveStatus::NumericalError => "numerical_error",
-        }
-    }
-}
-
-/// Statistics of one solve.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolveInfo {
-    pub status: SolveStatus,
-    pub iterations: u32,
-    /// Wall time of `solve` including the data update, seconds.
-    pub time_s: f64,
-    pub objective: f64,
-    pub res_primal: f64,
-    pub res_dual: f64,
-}
-
-#[derive(Debug, thiserror::Error)]
-pub enum SolveError {
-    #[error("QP `{qp}`: non-finite value in {what}; solve refused")]
-    NonFinite {
-        qp: &'static str,
-        what: &'static str,
-    },
-    #[error("QP `{qp}`: generated structure is inconsistent: {reason}")]
-    BadStructure { qp: &'static str, reason: String },
-    #[error("QP `{qp}`: Clarabel setup failed: {reason}")]
-    Setup { qp: &'static str, reason: String },
-    #[error("QP `{qp}`: in-place data update rejected: {reason}")]
-    Update { qp: &'static str, reason: String },
-}
-
-/// Solver limits.
-#[derive(Debug, Clone, Copy)]
-pub struct Limits {
-    pub max_iter: u32,
-    pub time_limit_s: f64,
-    pub tol: f64,
-}
-
-impl Default for Limits {
-    fn default() -> Self {
-        Self {
-            max_iter: 100,
-            time_limit_s: f64::INFINITY,
-            tol: 1e-8,
-        }
-    }
-}
 
 /// A Clarabel solver bound to one generated structure.
 pub struct ClarabelQp {
@@ -223,6 +149,21 @@ impl ClarabelQp {
     /// (rows with a non-negligible dual ray), deduplicated, in row order.
     pub fn infeasible_constraints(&self) -> Vec<&'static str> {
         self.structure.constraints_in_certificate(self.z())
+    }
+}
+
+impl QpSolver for ClarabelQp {
+    fn structure(&self) -> &'static QpStructure {
+        ClarabelQp::structure(self)
+    }
+    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
+        ClarabelQp::solve(self, values)
+    }
+    fn x(&self) -> &[f64] {
+        ClarabelQp::x(self)
+    }
+    fn z(&self) -> &[f64] {
+        ClarabelQp::z(self)
     }
 }
 

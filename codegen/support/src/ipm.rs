@@ -62,9 +62,9 @@
 //!
 //! The solve allocates nothing: every buffer is sized in [`IpmSolver::new`].
 
-use crate::clarabel_backend::{ClarabelQp, Limits, SolveError, SolveInfo, SolveStatus};
 use crate::ldl::{Ldl, LdlPattern};
 use crate::qp::{QpStructure, QpValues};
+use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
 use std::time::Instant;
 
 /// Generation-time tables of one QP structure: the KKT ordering and symbolic factorisation, and
@@ -339,41 +339,6 @@ pub struct IpmStats {
     /// Whether the solution came from a warm-started iteration (false when the warm start was
     /// retried cold).
     pub warm_started: bool,
-}
-
-/// A QP solver bound to one structure, with the interface the runtime switches on.
-pub trait QpSolver {
-    fn structure(&self) -> &'static QpStructure;
-    /// Overwrites the data and solves.
-    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError>;
-    /// Primal solution (or certificate) of the last solve.
-    fn x(&self) -> &[f64];
-    /// Multipliers of `A x + s = b` of the last solve.
-    fn z(&self) -> &[f64];
-    /// The next QP is the last one's horizon advanced by one node: a hint for solvers whose
-    /// warm start is index-aligned ([`crate::ActiveSetSolver::shift_horizon`]); the others
-    /// ignore it.
-    fn shift_horizon(&mut self) {}
-    /// Whether the last solve's result came from a fallback method (the active-set solver's
-    /// interior-point fallback); false for single-method solvers.
-    fn fell_back(&self) -> bool {
-        false
-    }
-}
-
-impl QpSolver for ClarabelQp {
-    fn structure(&self) -> &'static QpStructure {
-        ClarabelQp::structure(self)
-    }
-    fn solve(&mut self, values: &QpValues) -> Result<SolveInfo, SolveError> {
-        ClarabelQp::solve(self, values)
-    }
-    fn x(&self) -> &[f64] {
-        ClarabelQp::x(self)
-    }
-    fn z(&self) -> &[f64] {
-        ClarabelQp::z(self)
-    }
 }
 
 /// The typed refusal of values that do not fit `s` or are not finite (shared by the generated
@@ -811,7 +776,7 @@ impl IpmSolver {
     }
 
     /// A solver with the iteration cap, time budget and tolerance of `limits` (the arguments
-    /// of [`ClarabelQp::new`], so callers can switch between the two).
+    /// of `ClarabelQp::new`, so callers can switch between the two).
     pub fn with_limits(
         structure: &'static QpStructure,
         tables: &'static KktTables,

@@ -473,7 +473,11 @@ fn write_pelvis(w: &mut Writer, p: &PelvisOut) -> Result<(), EncodeError> {
     const RADIO: &str = "pelvis.radio";
     const VN: &str = "pelvis.vectorNav";
     let pc = &p.target_pc;
-    for &x in pc.ether_cat_status.iter().chain(&pc.ether_cat_notifications) {
+    for &x in pc
+        .ether_cat_status
+        .iter()
+        .chain(&pc.ether_cat_notifications)
+    {
         w.i32(x);
     }
     w.f64(Field::new(PC, "taskExecutionTime"), pc.task_execution_time)?;

@@ -126,7 +126,11 @@ fn golden_offsets_of_cassie_out_t() {
         assert_eq!(f32_at(&bytes, offset), value, "offset {offset}");
     }
     assert_eq!(bytes[688], 1, "isCalibrated @688");
-    assert_eq!(&bytes[689..691], &0x1234i16.to_le_bytes(), "messages[0] @689");
+    assert_eq!(
+        &bytes[689..691],
+        &0x1234i16.to_le_bytes(),
+        "messages[0] @689"
+    );
     // Nothing else is non-zero: no field landed anywhere else.
     let set: usize = bytes.iter().filter(|&&b| b != 0).count();
     let expected: usize = golden
@@ -238,7 +242,10 @@ fn wrong_lengths_are_typed_errors() {
         }
         assert_eq!(CassieUserIn::decode(b).is_ok(), n == CASSIE_USER_IN_LEN);
         assert_eq!(decode_robot_packet(b).is_ok(), n == ROBOT_PACKET_LEN);
-        assert_eq!(decode_controller_packet(b).is_ok(), n == CONTROLLER_PACKET_LEN);
+        assert_eq!(
+            decode_controller_packet(b).is_ok(),
+            n == CONTROLLER_PACKET_LEN
+        );
     }
 }
 
@@ -307,7 +314,7 @@ fn unrepresentable_values_are_not_sent() {
 #[test]
 fn corrupted_packets_are_errors_or_canonical() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let mut check = |b: &[u8; CASSIE_OUT_LEN]| {
+    let check = |b: &[u8; CASSIE_OUT_LEN]| {
         if let Ok(o) = CassieOut::decode(b) {
             assert_eq!(&o.encode().expect("decoded values are finite"), b);
         }
