@@ -26,11 +26,11 @@ mod cassie_states;
 
 use cassie_full::{FullState, Layout, Sim, body_id, load_scene, map_state};
 use cassie_generated::cassie::{CONTACT_POINTS, JOINT_NAMES, LOOPS, NV, Tick};
+use cassie_scenario::report::percentile_nearest_rank as percentile;
 use mujoco_rs::mujoco_c::{
     mj_comPos, mj_comVel, mj_crb, mj_forward, mj_fullM, mj_jac, mj_jacBody, mj_jacDot,
     mj_jacSubtreeCom, mj_kinematics, mj_makeM, mj_passive, mj_rne, mjData, mjModel,
 };
-use runtime::report::percentile_nearest_rank as percentile;
 use std::hint::black_box;
 use std::time::Instant;
 

@@ -28,14 +28,14 @@
 mod qp_metrics;
 use cassie_codegen::kkt::dense_values;
 use cassie_codegen::qp_family;
+use cassie_scenario::report::percentile_nearest_rank as percentile;
+use cassie_scenario::scenario::Scenario;
 use cassie_support::Limits;
 use cassie_support::active_set::{ActiveSetPath, ActiveSetSettings, ActiveSetSolver};
 use cassie_support::ipm::IpmSettings;
 use cassie_support::{ClarabelQp, IpmSolver, KktTables, QpStructure, QpValues};
 use osqp::{CscMatrix, Problem, Settings, Status};
 use qp_metrics::primal_and_gap;
-use runtime::report::percentile_nearest_rank as percentile;
-use runtime::scenario::Scenario;
 use std::borrow::Cow;
 use std::path::Path;
 use std::time::Instant;
@@ -402,9 +402,10 @@ fn main() {
     if mpc_names.into_iter().any(selected) {
         let sc = Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
             .unwrap_or_else(|e| panic!("{e}"));
-        let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
+        let mut planner = cassie_sim::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
         planner.record_qps();
-        let result = runtime::lipm::run_with(&sc, &mut planner, |_| {});
+        let result =
+            cassie_sim::lipm::run_with(&sc, &mut planner, |_| {}).unwrap_or_else(|e| panic!("{e}"));
         println!(
             "mode_switch (lipm): {} ticks, {} MPC solves recorded",
             result.log.records.len(),

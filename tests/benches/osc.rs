@@ -2,7 +2,7 @@
 //! full control tick (estimation + OSC assembly + solve), generated solver against Clarabel.
 //!
 //! The QPs are realistic: MuJoCo Cassie runs closed loop for [`RECORD_S`] with the OSC on the
-//! generated solver (as `runtime::whole_body` runs it, estimated state) on a lateral CoM sway of
+//! generated solver (as `cassie_control::controller` runs it, estimated state) on a lateral CoM sway of
 //! +-5 cm at 0.5 Hz (amplitude faded in over `SWAY_FADE_S`, pelvis height ramped to 0.9 m) with
 //! a lateral push on the pelvis; every tick's sensors, estimated state, reference and OSC QP
 //! (`OscController::values`) are recorded.
@@ -29,22 +29,22 @@
 
 #[path = "common/qp_metrics.rs"]
 mod qp_metrics;
+use cassie_control::controller::{self, CONTROL_DT_S, HEIGHT_RAMP_S};
+use cassie_control::estimator::Estimator;
+use cassie_control::osc::{OscController, OscReference};
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
+use cassie_scenario::log::OscStatus;
+use cassie_scenario::report::percentile_nearest_rank as percentile;
+use cassie_scenario::scenario::SolverChoice;
+use cassie_scenario::scenario::Sway;
+use cassie_sim::mujoco_sim::{CassieSim, Sensors, default_scene_path};
 use cassie_support::Limits;
 use cassie_support::active_set::{ActiveSetPath, ActiveSetSolver};
 use cassie_support::ipm::IpmSettings;
 use cassie_support::ldl::Ldl;
 use cassie_support::{ClarabelQp, IpmSolver, QpValues};
 use qp_metrics::primal_and_gap;
-use runtime::estimator::Estimator;
-use runtime::log::OscStatus;
-use runtime::mujoco_sim::{CassieSim, Sensors, default_scene_path};
-use runtime::osc::{OscController, OscReference};
-use runtime::report::percentile_nearest_rank as percentile;
-use runtime::scenario::SolverChoice;
-use runtime::scenario::Sway;
-use runtime::whole_body::{self, CONTROL_DT_S, HEIGHT_RAMP_S};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -77,15 +77,15 @@ struct Record {
     iterations: u32,
 }
 
-/// The sway reference `runtime::whole_body` builds for `specs/scenarios/mujoco/sway.toml`.
+/// The sway reference `cassie_control::controller` builds for `specs/scenarios/mujoco/sway.toml`.
 fn sway_reference(t_s: f64, com0: [f64; 2], z0: f64) -> OscReference {
     let sway = Sway {
         amplitude_m: SWAY_AMPLITUDE_M,
         frequency_hz: SWAY_HZ,
         axis: SWAY_AXIS,
     };
-    let (com, com_vel, com_acc) = whole_body::sway_reference(&sway, com0, t_s);
-    let (h, hd) = whole_body::ramp(z0, PELVIS_HEIGHT_M, t_s, HEIGHT_RAMP_S);
+    let (com, com_vel, com_acc) = controller::sway_reference(&sway, com0, t_s);
+    let (h, hd) = controller::ramp(z0, PELVIS_HEIGHT_M, t_s, HEIGHT_RAMP_S);
     OscReference::double_support(com, com_vel, com_acc, h, hd)
 }
 
@@ -147,7 +147,7 @@ fn record() -> (Vec<Record>, [f64; NQ], [f64; NV]) {
          lateral CoM sway +-{:.0} cm at {SWAY_HZ} Hz (fade-in {} s), push {:?} N at {PUSH_T_S} s for {PUSH_DURATION_S} s;\n  \
          CoM sway-axis error (true) RMS {:.1} mm, max {:.1} mm; OSC failures {failures}; IPM iterations median {}, max {}",
         100.0 * SWAY_AMPLITUDE_M,
-        whole_body::SWAY_FADE_S,
+        controller::SWAY_FADE_S,
         PUSH_N,
         1e3 * (sq_err / n_ticks as f64).sqrt(),
         1e3 * max_err,
@@ -215,7 +215,7 @@ fn median_u32(v: &[u32]) -> String {
 }
 
 fn generated_solver(warm: bool, equilibrate: bool) -> IpmSolver {
-    // As `runtime::osc::OscController::new` builds it (warm start on for the controller).
+    // As `cassie_control::osc::OscController::new` builds it (warm start on for the controller).
     let mut settings = IpmSettings {
         warm_start: warm,
         ..IpmSettings::from(Limits::default())
@@ -226,7 +226,7 @@ fn generated_solver(warm: bool, equilibrate: bool) -> IpmSolver {
     IpmSolver::with_settings(&osc::QP, &osc::solver::KKT, settings).expect("ipm setup")
 }
 
-/// The controller's OSC solver (`runtime::osc::OscController::new`): the active set, both
+/// The controller's OSC solver (`cassie_control::osc::OscController::new`): the active set, both
 /// phases warm-started.
 fn active_set_solver() -> ActiveSetSolver {
     ActiveSetSolver::warm_started(&osc::QP, &osc::solver::KKT, Limits::default())

@@ -10,10 +10,10 @@
 
 mod common;
 
+use cassie_scenario::{Scenario, ScenarioError};
+use cassie_sim::lipm::start_planner;
 use cassie_support::diag::{LocatedErrors, SourceFile};
 use common::{Case, Fixtures, case, root};
-use runtime::planner::{Planner, PlannerError};
-use runtime::scenario::Scenario;
 
 const FIXTURES: Fixtures = Fixtures::new("bad_scenarios", CASES, OTHER_FIXTURES);
 
@@ -44,10 +44,6 @@ fn real_scenarios() -> Vec<SourceFile> {
         })
         .collect()
 }
-
-/// Robot placement used by the `lipm` backend (`runtime::lipm::run`).
-const COM0: [f64; 2] = [0.0, 0.0];
-const FEET: [[f64; 2]; 2] = [[0.0, 0.135], [0.0, -0.135]];
 
 /// Malformed scenarios and the first error each must produce.
 const CASES: &[Case] = &[
@@ -311,12 +307,12 @@ fn non_tunable_override_names_the_spec_key_and_file() {
     let src = fixture("step_w_cross_not_tunable");
     let sc = parse_no_panic(&src).expect("the scenario itself is well-formed");
     assert_eq!(sc.mpc_overrides.len(), 2, "w_avoid and step.w_cross");
-    let err = match Planner::new(&sc, COM0, FEET) {
+    let err = match start_planner(&sc) {
         Ok(_) => panic!("a non-tunable override was accepted"),
         Err(e) => e,
     };
-    let PlannerError::Overrides(errs) = &err else {
-        panic!("want PlannerError::Overrides, got {err}");
+    let ScenarioError::Input(errs) = &err else {
+        panic!("want a located ScenarioError::Input, got {err}");
     };
     assert_eq!(errs.errors.len(), 1, "{err}");
     let first = &errs.errors[0];
@@ -345,8 +341,8 @@ fn non_tunable_override_names_the_spec_key_and_file() {
     let rendered = cassie_codegen::render(&err);
     assert!(rendered.contains("specs/mpc/step.toml"), "{rendered}");
     // Simulating it fails the same way (no panic, no run).
-    match runtime::simulate(&sc, |_| {}) {
-        Err(runtime::RunError::Planner(PlannerError::Overrides(_))) => {}
+    match cassie_sim::simulate(&sc, |_| {}) {
+        Err(cassie_sim::RunError::Scenario(ScenarioError::Input(_))) => {}
         Err(e) => panic!("want an override error, got {e}"),
         Ok(_) => panic!("simulate accepted a non-tunable override"),
     }
@@ -374,9 +370,9 @@ fn step_only_override_at_top_level_is_actionable() {
             text,
         })
         .unwrap_or_else(|e| panic!("{line}: {e}"));
-        match Planner::new(&sc, COM0, FEET) {
+        match start_planner(&sc) {
             Ok(_) => {}
-            Err(PlannerError::Overrides(errs)) => {
+            Err(ScenarioError::Input(errs)) => {
                 for e in &errs.errors {
                     let help = e.expected.as_deref().unwrap_or("");
                     if help.contains("specs/mpc/stand.toml") {
@@ -389,7 +385,7 @@ fn step_only_override_at_top_level_is_actionable() {
     }
     assert!(
         bugs.is_empty(),
-        "BUG in runtime/src/planner.rs (Planner::new, `Target::Both` overrides): a step-only \
+        "BUG in runtime/control/src/planner.rs (Planner::new, `Target::Both` overrides): a step-only \
          quantity is checked against the stand MPC, which cannot have it; apply it to the MPCs \
          that have the quantity, or say \"write it under [overrides.step]\":\n{}",
         bugs.join("\n")
@@ -405,7 +401,7 @@ fn real_scenarios_parse_and_build_a_planner() {
         assert!(!sc.name.is_empty() && sc.duration_s > 0.0, "{}", src.name);
         assert_eq!(sc.file, src.name);
         // The overrides it writes are tunable in the compiled MPCs.
-        if let Err(e) = Planner::new(&sc, COM0, FEET) {
+        if let Err(e) = start_planner(&sc) {
             panic!("{}: Planner::new: {e}", src.name);
         }
         // Through the path, as the CLI loads it.
@@ -474,7 +470,7 @@ fn parser_never_panics_on_mutated_scenarios() {
             Ok(sc) => {
                 assert!(sc.duration_s.is_finite() && sc.duration_s > 0.0);
                 assert!(sc.theta_lb <= sc.theta_ub);
-                match Planner::new(&sc, COM0, FEET) {
+                match start_planner(&sc) {
                     Ok(_) => (true, false),
                     Err(e) => {
                         let _ = cassie_codegen::render(&e);

@@ -687,7 +687,7 @@ fn check_a_matches_mujoco_with_the_reduced_inertials() {
         // Centroidal angular momentum (the runtime's ALIP velocity uses it) from the first six
         // rows of the generated M v, against MuJoCo's subtree angular momentum of the pelvis
         // (the whole robot about its CoM). Relative to |L| + 1 kg m^2/s; rounding only, as M.
-        let l_gen = runtime::whole_body::centroidal_angular_momentum(&t, &s.v);
+        let l_gen = cassie_control::controller::centroidal_angular_momentum(&t, &s.v);
         sim.data.subtree_vel();
         let l_mj = sim.data.subtree_angmom()[layout.pelvis];
         rep.record(

@@ -1078,11 +1078,12 @@ fn active_set_reports_infeasible_instances() {
 #[test]
 fn active_set_on_the_recorded_mode_switch_sequence() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let sc = runtime::scenario::Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
-    let mut planner = runtime::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
+    let sc =
+        cassie_scenario::scenario::Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
+            .unwrap_or_else(|e| panic!("{e}"));
+    let mut planner = cassie_sim::lipm::start_planner(&sc).unwrap_or_else(|e| panic!("{e}"));
     planner.record_qps();
-    runtime::lipm::run_with(&sc, &mut planner, |_| {});
+    cassie_sim::lipm::run_with(&sc, &mut planner, |_| {}).unwrap_or_else(|e| panic!("{e}"));
     let mut failures = Vec::new();
     let (mut solves, mut fallbacks, mut shifts) = (0usize, 0usize, 0usize);
     let (mut warm_fallbacks, mut fallback_iterations) = (0usize, 0u32);
@@ -1219,9 +1220,9 @@ fn active_set_time_budget_and_iteration_cap() {
 /// the 1e-6 bounds, with at most 5 % handed to the fallback.
 #[test]
 fn active_set_on_an_osc_qp_sequence() {
+    use cassie_control::osc::{OscController, OscReference};
     use cassie_generated::cassie::{KEYFRAME_Q, NQ, NV, Tick};
-    use runtime::osc::{OscController, OscReference};
-    use runtime::scenario::SolverChoice;
+    use cassie_scenario::scenario::SolverChoice;
     let s = &cassie_generated::osc::QP;
     let tables = &cassie_generated::osc::solver::KKT;
     let q0 = KEYFRAME_Q;

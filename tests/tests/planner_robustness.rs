@@ -3,13 +3,13 @@
 //! state afterwards solves again. An obstacle centred exactly on the CoM (no direction to push
 //! the CoM away along) must not break a run either.
 
+use cassie_control::planner::{Planner, PlannerOutput, SolveRecord};
+use cassie_control::{Command, Mode, Tracks};
+use cassie_scenario::scenario::Scenario;
 use cassie_support::diag::SourceFile;
-use runtime::log::Mode;
-use runtime::planner::{Planner, PlannerOutput};
-use runtime::scenario::Scenario;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
-/// Robot placement used by the `lipm` backend (`runtime::lipm::run`).
+/// Robot placement used by the `lipm` backend (`cassie_sim::lipm::run`).
 const COM0: [f64; 2] = [0.0, 0.0];
 const FEET: [[f64; 2]; 2] = [[0.0, 0.135], [0.0, -0.135]];
 /// MPC period of the loop (200 Hz) and plant tick (1 kHz).
@@ -45,25 +45,42 @@ fn robustness_scenarios() -> Vec<Scenario> {
 /// output; the state is whatever the caller feeds, not a simulated plant.
 struct Driver {
     planner: Planner,
+    scenario: Scenario,
+    command: Command,
     t_s: f64,
+    /// The solves of the last tick.
+    last: Vec<SolveRecord>,
 }
 
 impl Driver {
     fn new(sc: &Scenario) -> Self {
-        let planner = Planner::new(sc, COM0, FEET).unwrap_or_else(|e| panic!("{}: {e}", sc.name));
-        Self { planner, t_s: 0.0 }
+        let planner = Planner::new(&sc.planner_config(), COM0, FEET)
+            .unwrap_or_else(|e| panic!("{}: {e}", sc.name));
+        Self {
+            planner,
+            scenario: sc.clone(),
+            command: sc.control_command(),
+            t_s: 0.0,
+            last: Vec::new(),
+        }
     }
 
     /// One MPC tick at the current time, inside catch_unwind, then 5 ms of step clock.
     fn tick(&mut self, x0: [f64; 4]) -> PlannerOutput {
         let t_s = self.t_s;
+        let mut tracks = Tracks::default();
+        self.scenario.tracks_at(t_s, &mut tracks);
         let planner = &mut self.planner;
-        let out = catch_unwind(AssertUnwindSafe(|| planner.mpc_tick(t_s, x0)))
-            .unwrap_or_else(|_| panic!("mpc_tick panicked at t = {t_s} on x0 = {x0:?}"));
+        let command = &self.command;
+        let out = catch_unwind(AssertUnwindSafe(|| {
+            planner.mpc_tick(t_s, x0, &tracks, command)
+        }))
+        .unwrap_or_else(|_| panic!("mpc_tick panicked at t = {t_s} on x0 = {x0:?}"));
         for _ in 0..(MPC_DT_S / PLANT_DT_S).round() as usize {
-            self.planner.advance_clock(PLANT_DT_S);
+            self.planner.gait.advance_clock(PLANT_DT_S);
         }
         self.t_s += MPC_DT_S;
+        self.last = out.solves.iter().copied().collect();
         out
     }
 }
@@ -104,7 +121,7 @@ fn non_finite_state_counts_a_failure_keeps_a_finite_cop_and_recovers() {
                     last_good = Some(o);
                 }
                 assert_eq!(d.planner.failures, 0, "{}: warm-up solves failed", sc.name);
-                let mode_before = d.planner.mode;
+                let mode_before = d.planner.gait.mode;
                 modes_seen.push(mode_before);
                 let last_good = last_good.unwrap();
 
@@ -113,7 +130,6 @@ fn non_finite_state_counts_a_failure_keeps_a_finite_cop_and_recovers() {
                     let mut x = nominal_state(&sc, d.t_s);
                     x[component] = bad;
                     let failures_before = d.planner.failures;
-                    let solves_before = d.planner.solves.len();
                     let what = format!("{}: x0[{component}] = {bad} (tick {n})", sc.name);
                     let o = d.tick(x);
                     assert_finite_output(&what, &o);
@@ -121,7 +137,7 @@ fn non_finite_state_counts_a_failure_keeps_a_finite_cop_and_recovers() {
                         d.planner.failures > failures_before,
                         "{what}: no failure counted"
                     );
-                    let new = &d.planner.solves[solves_before..];
+                    let new = &d.last;
                     assert!(
                         !new.is_empty() && new.iter().all(|s| !s.ok),
                         "{what}: solves recorded as ok: {new:?}"
@@ -130,18 +146,17 @@ fn non_finite_state_counts_a_failure_keeps_a_finite_cop_and_recovers() {
                     let jump = (o.cop[0] - last_good.cop[0]).hypot(o.cop[1] - last_good.cop[1]);
                     assert!(jump < 0.5, "{what}: CoP jumped {jump} m to {:?}", o.cop);
                     // No mode switch on garbage.
-                    assert_eq!(d.planner.mode, mode_before, "{what}: mode switched");
+                    assert_eq!(d.planner.gait.mode, mode_before, "{what}: mode switched");
                 }
 
                 // Recovery: finite states solve again.
                 let failures_after_bad = d.planner.failures;
                 for n in 0..5 {
-                    let solves_before = d.planner.solves.len();
                     let x = nominal_state(&sc, d.t_s);
                     let o = d.tick(x);
                     let what = format!("{}: recovery tick {n} after {bad}", sc.name);
                     assert_finite_output(&what, &o);
-                    let new = &d.planner.solves[solves_before..];
+                    let new = &d.last;
                     assert!(
                         !new.is_empty() && new.iter().all(|s| s.ok),
                         "{what}: {new:?}"
@@ -178,10 +193,10 @@ fn non_finite_first_tick_without_a_previous_plan() {
         let o = d.tick(nominal_state(&sc, d.t_s));
         assert_finite_output(&sc.name, &o);
         assert!(
-            d.planner.solves.last().is_some_and(|s| s.ok),
+            d.last.last().is_some_and(|s| s.ok),
             "{}: {:?}",
             sc.name,
-            d.planner.solves.last()
+            d.last.last()
         );
     }
 }
@@ -209,10 +224,10 @@ fn huge_finite_state_does_not_panic() {
             assert_finite_output(&sc.name, &o);
         }
         assert!(
-            d.planner.solves.last().is_some_and(|s| s.ok),
+            d.last.last().is_some_and(|s| s.ok),
             "{}: no recovery after huge states: {:?}",
             sc.name,
-            d.planner.solves.last()
+            d.last.last()
         );
     }
 }
@@ -248,8 +263,8 @@ fn obstacle_on_the_com_at_start_runs_with_finite_logs() {
     ];
     for (name, body) in cases {
         let sc = scenario(name, &format!("duration_s = 1.0\n{body}"));
-        let r =
-            catch_unwind(AssertUnwindSafe(|| runtime::simulate(&sc, |_| {}))).unwrap_or_else(|p| {
+        let r = catch_unwind(AssertUnwindSafe(|| cassie_sim::simulate(&sc, |_| {})))
+            .unwrap_or_else(|p| {
                 panic!(
                     "{name}: simulate panicked: {:?}",
                     p.downcast_ref::<String>()
@@ -285,7 +300,7 @@ fn obstacle_on_the_com_at_start_runs_with_finite_logs() {
                 "{name}: clearance at {}",
                 rec.t_s
             );
-            if let Some(us) = rec.solve_time_us {
+            if let Some(us) = rec.mpc.map(|m| m.time_us) {
                 assert!(us.is_finite() && us >= 0.0, "{name}: solve time {us}");
             }
         }
@@ -293,7 +308,7 @@ fn obstacle_on_the_com_at_start_runs_with_finite_logs() {
             !result
                 .events
                 .iter()
-                .any(|e| matches!(e.kind, runtime::summary::EventKind::NonFinite)),
+                .any(|e| matches!(e.kind, cassie_scenario::summary::EventKind::NonFinite)),
             "{name}: non-finite state event: {:?}",
             result.events
         );

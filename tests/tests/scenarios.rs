@@ -1,9 +1,9 @@
 //! Closed-loop scenarios on the reduced-order model (backend `lipm`), asserting the paper's
 //! qualitative results (Sec. III-C, Results 1-3) from the shipped scenario files.
 
-use runtime::log::{Mode, TickRecord};
-use runtime::scenario::Scenario;
-use runtime::summary::{Outcome, Summary};
+use cassie_scenario::log::{Mode, TickRecord};
+use cassie_scenario::scenario::Scenario;
+use cassie_scenario::summary::{Outcome, Summary};
 use std::path::Path;
 
 fn run(name: &str) -> (Vec<TickRecord>, Summary) {
@@ -11,7 +11,7 @@ fn run(name: &str) -> (Vec<TickRecord>, Summary) {
         .join("../specs/scenarios")
         .join(name);
     let sc = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
-    let (result, summary) = runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
+    let (result, summary) = cassie_sim::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
     (result.log.records, summary)
 }
 
@@ -156,8 +156,8 @@ fn clarabel_is_selectable_and_reaches_the_same_behaviour() {
         text,
     })
     .unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(sc.solver, runtime::scenario::SolverChoice::Clarabel);
-    let (_, with_clarabel) = runtime::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(sc.solver, cassie_scenario::scenario::SolverChoice::Clarabel);
+    let (_, with_clarabel) = cassie_sim::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{e}"));
     let (_, generated) = run("mode_switch.toml");
     assert_eq!(with_clarabel.outcome, generated.outcome);
     assert_eq!(

@@ -10,8 +10,8 @@
 // The grid is indexed (theta, W) throughout; index loops read as the table does.
 #![allow(clippy::needless_range_loop)]
 
-use runtime::scenario::Scenario;
-use runtime::summary::{Outcome, Summary};
+use cassie_scenario::scenario::Scenario;
+use cassie_scenario::summary::{Outcome, Summary};
 use std::path::Path;
 
 const W_AVOID: [f64; 5] = [500.0, 1500.0, 2500.0, 3500.0, 4500.0];
@@ -37,7 +37,7 @@ fn run_cell(base: &str, theta: f64, w: f64) -> Summary {
         text,
     };
     let sc = Scenario::parse(src).unwrap_or_else(|e| panic!("{e}"));
-    runtime::simulate(&sc, |_| {})
+    cassie_sim::simulate(&sc, |_| {})
         .unwrap_or_else(|e| panic!("{e}"))
         .1
 }

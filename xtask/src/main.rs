@@ -694,7 +694,7 @@ fn demo(root: &Path) -> Result<(), Error> {
                     "run",
                     "--release",
                     "-p",
-                    "runtime",
+                    "cassie-cli",
                     "--bin",
                     "cassie-avoid",
                     "--",

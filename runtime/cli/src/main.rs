@@ -1,0 +1,362 @@
+//! `cassie-avoid`: the user's commands.
+//!
+//! - `run <scenario.toml> --out DIR`: simulate a scenario in process (MuJoCo Cassie or the
+//!   reduced model); write `log.csv`, `plant.csv`, `timing.csv`, `summary.json` and plots.
+//! - `sweep <scenario.toml>`: the scenario and nearby variants ([`cassie_scenario::sweep`]) side
+//!   by side.
+//! - `sim-server`: MuJoCo Cassie on the robot side of Cassie's UDP protocol.
+//! - `control <scenario.toml> --robot ADDR --out DIR`: the controller process (as
+//!   `cassie-control`), against the simulator server or the robot.
+
+use cassie_scenario::{RobotIo, Scenario};
+use cassie_sim::server::{EndReason, ServerOptions};
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::io::Write;
+use std::net::ToSocketAddrs;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+#[derive(Parser)]
+#[command(
+    name = "cassie-avoid",
+    version,
+    about = "Real-time dynamic bipedal avoidance for Cassie"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run a scenario in simulation and write its logs, summary and plots.
+    Run {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Skip the PNG plots.
+        #[arg(long)]
+        no_plots: bool,
+        /// No progress bar.
+        #[arg(long, short)]
+        quiet: bool,
+        /// Backend mujoco: render the robot at this time (s) into <out>/robot.png, where an
+        /// offscreen renderer (EGL) is available.
+        #[arg(long, value_name = "T_S")]
+        robot_image: Option<f64>,
+    },
+    /// Run a scenario and nearby variants (other QP solver, pelvis 5 cm lower and higher, the
+    /// other state source, 30 % longer) and print whether each ends as the scenario does.
+    Sweep {
+        /// Scenario file (TOML).
+        scenario: PathBuf,
+    },
+    /// Serve MuJoCo Cassie over Cassie's UDP protocol, as Agility's simulator does: lockstep by
+    /// default (one 0.5 ms step per controller packet), or real time at 2 kHz.
+    SimServer {
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:25000")]
+        bind: String,
+        /// Run at 2 kHz on the wall clock, reusing the last input (zeroed after 10 ms without
+        /// packets).
+        #[arg(long)]
+        realtime: bool,
+        /// Stop after this much simulated time, seconds (default: until Ctrl-C or a fall).
+        #[arg(long, value_name = "T")]
+        duration_s: Option<f64>,
+        /// MJCF of the robot (default: the scenario's, else the vendored Cassie).
+        #[arg(long)]
+        model: Option<PathBuf>,
+        /// The robot's interface: `cassie` (quantised encoders, filters, torque delay and
+        /// limits) or `ideal`.
+        #[arg(long, default_value = "cassie", value_parser = ["cassie", "ideal"])]
+        robot_io: String,
+        /// A scenario file whose pushes, obstacles and model to simulate.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Write the plant's true state (`plant.csv`) and `server.json` here.
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Run a scenario's controller against a robot over UDP (the same as `cassie-control`).
+    Control(cassie_robot::cli::ControlArgs),
+}
+
+/// Runs shorter than this (simulated seconds) get no progress bar.
+const PROGRESS_MIN_S: f64 = 3.0;
+
+fn report(e: &dyn miette::Diagnostic) {
+    let mut s = String::new();
+    let h = miette::GraphicalReportHandler::new();
+    if h.render_report(&mut s, e).is_err() {
+        s = e.to_string();
+    }
+    eprintln!("{s}");
+}
+
+fn load(path: &std::path::Path) -> Result<Scenario, ExitCode> {
+    Scenario::load(path).map_err(|e| {
+        report(&e);
+        ExitCode::from(2)
+    })
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Cmd::Run {
+            scenario,
+            out,
+            no_plots,
+            quiet,
+            robot_image,
+        } => run(scenario, out, no_plots, quiet, robot_image),
+        Cmd::Sweep { scenario } => sweep(&scenario),
+        Cmd::SimServer {
+            bind,
+            realtime,
+            duration_s,
+            model,
+            robot_io,
+            scenario,
+            out,
+        } => sim_server(bind, realtime, duration_s, model, &robot_io, scenario, out),
+        Cmd::Control(args) => cassie_robot::cli::main_with(args),
+    }
+}
+
+fn run(
+    scenario: PathBuf,
+    out: PathBuf,
+    no_plots: bool,
+    quiet: bool,
+    robot_image: Option<f64>,
+) -> ExitCode {
+    let sc = match load(&scenario) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    let bar = (!quiet && sc.duration_s >= PROGRESS_MIN_S).then(|| {
+        let b = ProgressBar::new(1000);
+        b.set_style(
+            ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed}/{duration}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_message(format!("{} ({:.1} s simulated)", sc.name, sc.duration_s));
+        b
+    });
+    let image_path = out.join("robot.png");
+    if robot_image.is_some()
+        && let Err(e) = std::fs::create_dir_all(&out)
+    {
+        eprintln!("cannot create {}: {e}", out.display());
+        return ExitCode::FAILURE;
+    }
+    let snapshot = robot_image
+        .filter(|t| t.is_finite() && *t >= 0.0)
+        .map(|t| (t, image_path.as_path()));
+    let result = cassie_sim::simulate_with_snapshot(&sc, snapshot, |f| {
+        if let Some(b) = &bar {
+            b.set_position((f * 1000.0) as u64);
+        }
+    });
+    if let Some(b) = &bar {
+        b.finish_and_clear();
+    }
+    let (result, summary) = match result {
+        Ok(r) => r,
+        Err(e) => {
+            report(&e);
+            return ExitCode::from(2);
+        }
+    };
+    match cassie_sim::write_outputs(&out, &result, &summary, !no_plots) {
+        Ok(o) => {
+            // stdout may be a closed pipe (`| head`): losing these lines is fine, panicking is not.
+            let mut stdout = std::io::stdout().lock();
+            let _ = writeln!(
+                stdout,
+                "{}: outcome {:?} | min clearance {} | switches {} | steps {} | max rho_input {:.4} m | solves {} (median {:.0} us, p95 {:.0} us, failures {}, fallbacks {})",
+                summary.scenario,
+                summary.outcome,
+                summary
+                    .min_clearance_m
+                    .map_or("-".into(), |c| format!("{c:.3} m")),
+                summary.mode_switches.len(),
+                summary.steps_taken,
+                summary.max_rho_input,
+                summary.solve.count,
+                summary.solve.median_us,
+                summary.solve.p95_us,
+                summary.solve.failures,
+                summary.solve.fallbacks,
+            );
+            for p in o.logs.iter().chain([&o.summary_json]).chain(&o.plots) {
+                let _ = writeln!(stdout, "wrote {}", p.display());
+            }
+            match &result.robot_image {
+                Some(Ok(p)) => {
+                    let _ = writeln!(stdout, "wrote {}", p.display());
+                }
+                Some(Err(why)) => eprintln!("no robot image: {why}"),
+                None => {}
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// `cassie-avoid sweep`: each variant's row is printed as soon as it has run (a sweep of a
+/// MuJoCo scenario takes several times its duration).
+fn sweep(path: &std::path::Path) -> ExitCode {
+    let sc = match load(path) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    let mut stdout = std::io::stdout().lock();
+    let _ = writeln!(stdout, "{}: sweep", sc.name);
+    let _ = writeln!(stdout, "{}", cassie_scenario::sweep::HEADER);
+    let mut nominal = None;
+    let mut others = Vec::new();
+    // variants() puts the nominal scenario first.
+    for (i, v) in cassie_scenario::sweep::variants(&sc)
+        .into_iter()
+        .enumerate()
+    {
+        let outcome = match cassie_sim::simulate(&v.scenario, |_| {}) {
+            Ok((_, s)) => {
+                let _ = writeln!(stdout, "{}", cassie_scenario::sweep::row(&v.name, &s));
+                Some(s.outcome)
+            }
+            Err(e) => {
+                let _ = writeln!(stdout, "{:<29} error: {e}", v.name);
+                None
+            }
+        };
+        let _ = stdout.flush();
+        if i == 0 {
+            nominal = outcome;
+        } else {
+            others.push(outcome);
+        }
+    }
+    match nominal {
+        Some(n) => {
+            let k = cassie_scenario::sweep::agreeing(n, &others);
+            let _ = writeln!(
+                stdout,
+                "{k} of {} variants end as the nominal run does ({})",
+                others.len(),
+                n.code()
+            );
+            ExitCode::SUCCESS
+        }
+        None => ExitCode::FAILURE,
+    }
+}
+
+fn sim_server(
+    bind: String,
+    realtime: bool,
+    duration_s: Option<f64>,
+    model: Option<PathBuf>,
+    robot_io: &str,
+    scenario: Option<PathBuf>,
+    out: Option<PathBuf>,
+) -> ExitCode {
+    let bind = match bind.to_socket_addrs().map(|mut a| a.next()) {
+        Ok(Some(a)) => a,
+        _ => {
+            eprintln!("error: --bind `{bind}` is not an address");
+            return ExitCode::from(2);
+        }
+    };
+    if duration_s.is_some_and(|d| !(d.is_finite() && d > 0.0)) {
+        eprintln!("error: --duration-s must be a positive number of seconds");
+        return ExitCode::from(2);
+    }
+    let scenario = match scenario.map(|p| load(&p)).transpose() {
+        Ok(s) => s,
+        Err(code) => return code,
+    };
+    let opts = ServerOptions {
+        bind,
+        realtime,
+        duration_s,
+        model,
+        robot_io: if robot_io == "ideal" {
+            RobotIo::Ideal
+        } else {
+            RobotIo::Cassie
+        },
+        scenario,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
+        eprintln!("warning: Ctrl-C will not stop the server cleanly: {e}");
+    }
+    eprintln!(
+        "sim-server: MuJoCo Cassie ({} I/O, {}) on {bind}; waiting for the controller's first packet",
+        opts.robot_io.as_str(),
+        if realtime {
+            "real time, 2 kHz"
+        } else {
+            "lockstep"
+        }
+    );
+    let report_ = match cassie_sim::server::serve(&opts, &stop, |peer| {
+        eprintln!("sim-server: started by {peer}");
+    }) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let simulated = report_.steps as f64 * 0.0005;
+    let end = match report_.end {
+        EndReason::Duration => "duration",
+        EndReason::Fall => "fall",
+        EndReason::Stopped => "stopped",
+    };
+    let fall = report_.result.events.iter().find_map(|e| match e.kind {
+        cassie_scenario::summary::EventKind::Fall { what } => {
+            Some(format!("{what} at {:.3} s", e.t_s))
+        }
+        _ => None,
+    });
+    println!(
+        "sim-server: ended ({end}) after {simulated:.3} s simulated, {} steps; packets {} valid, {} rejected; late cycles {}, timed-out cycles {}{}",
+        report_.steps,
+        report_.valid_packets,
+        report_.rejected_packets,
+        report_.late_cycles,
+        report_.timed_out_cycles,
+        fall.as_ref()
+            .map_or(String::new(), |f| format!("; fell: {f}")),
+    );
+    if let Some(dir) = out {
+        match cassie_sim::server::write_outputs(&dir, &report_) {
+            Ok(paths) => {
+                for p in paths {
+                    println!("wrote {}", p.display());
+                }
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                return ExitCode::FAILURE;
+            }
+        }
+    }
+    ExitCode::SUCCESS
+}

@@ -1,0 +1,407 @@
+//! End-to-end checks of the `cassie-avoid` binary: a short run writes its log, summary and
+//! plots; bad input gives a located message and a non-zero exit code, never a panic.
+//!
+//! Cargo builds the binary for this package's integration tests with the same features and
+//! profile as the tests, and names it in `CARGO_BIN_EXE_cassie-avoid`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn binary() -> &'static Path {
+    Path::new(env!("CARGO_BIN_EXE_cassie-avoid"))
+}
+
+/// A fresh, empty directory for one test (removed first if a previous run left it).
+fn temp_dir(test: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("cassie-cli-{}-{test}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+    dir
+}
+
+fn run(args: &[&std::ffi::OsStr]) -> Output {
+    Command::new(binary())
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run {}: {e}", binary().display()))
+}
+
+fn text(b: &[u8]) -> String {
+    String::from_utf8_lossy(b).into_owned()
+}
+
+fn describe(out: &Output) -> String {
+    format!(
+        "exit {:?}\n--- stdout\n{}\n--- stderr\n{}",
+        out.status.code(),
+        text(&out.stdout),
+        text(&out.stderr)
+    )
+}
+
+fn assert_no_panic(out: &Output) {
+    let all = format!("{}{}", text(&out.stdout), text(&out.stderr));
+    assert!(
+        !all.contains("panicked"),
+        "the binary panicked:\n{}",
+        describe(out)
+    );
+    // A panic exits with 101; a signal has no code.
+    assert!(
+        out.status.code().is_some_and(|c| c != 101),
+        "abnormal exit:\n{}",
+        describe(out)
+    );
+}
+
+const PNG_MAGIC: &[u8] = b"\x89PNG\r\n\x1a\n";
+
+/// Standing still for 2 s with a static obstacle 3 m away: nothing should happen, and every
+/// output is written.
+const QUIET_SCENARIO: &str = r#"
+name = "cli_quiet"
+duration_s = 2.0
+backend = "lipm"
+start_mode = "stand"
+
+[command]
+kind = "hold"
+
+[[obstacle]]
+position = [3.0, 0.0]
+radius = 0.3
+danger_radius = 0.9
+"#;
+
+#[test]
+fn run_writes_log_summary_and_plots() {
+    let dir = temp_dir("run");
+    let scenario = dir.join("quiet.toml");
+    std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = text(&out.stdout);
+    assert!(stdout.contains("cli_quiet: outcome"), "{stdout}");
+
+    // log.csv: a header and one row per 1 kHz tick, t_s = 0, 0.001, ..., 1.999.
+    let csv = std::fs::read_to_string(out_dir.join("log.csv")).expect("log.csv written");
+    let lines: Vec<&str> = csv.lines().collect();
+    let header: Vec<&str> = lines[0].split(',').collect();
+    assert_eq!(header[0], "t_s", "header: {}", lines[0]);
+    for col in ["com_x", "cop_x", "rho_input_m", "mpc_solves", "obs0_x"] {
+        assert!(header.contains(&col), "no column {col}: {}", lines[0]);
+    }
+    // The plant's truth and the timing have files of their own.
+    let plant = std::fs::read_to_string(out_dir.join("plant.csv")).expect("plant.csv written");
+    assert!(plant.starts_with("t_s,com_x,com_y,com_vx,com_vy,clearance_m"));
+    assert_eq!(plant.lines().count(), 1 + 2000);
+    let timing = std::fs::read_to_string(out_dir.join("timing.csv")).expect("timing.csv");
+    assert_eq!(timing.lines().count(), 1 + 2000);
+    assert_eq!(lines.len(), 1 + 2000, "header + 2000 rows at 1 kHz for 2 s");
+    for (i, row) in lines[1..].iter().enumerate() {
+        let cells: Vec<&str> = row.split(',').collect();
+        assert_eq!(cells.len(), header.len(), "row {i}: {row}");
+        let t: f64 = cells[0].parse().unwrap_or_else(|e| panic!("row {i}: {e}"));
+        assert!((t - i as f64 * 1e-3).abs() < 1e-9, "row {i}: t_s = {t}");
+    }
+
+    // summary.json: the documented keys, with values that fit a quiet stand.
+    let summary: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out_dir.join("summary.json")).expect("summary.json written"),
+    )
+    .expect("summary.json is JSON");
+    for key in [
+        "outcome",
+        "min_clearance_m",
+        "mode_switches",
+        "steps_taken",
+        "max_rho_input",
+        "velocity_tracking",
+        "solve",
+    ] {
+        assert!(
+            summary.get(key).is_some(),
+            "summary lacks `{key}`: {summary}"
+        );
+    }
+    for key in ["median_us", "p95_us", "max_us", "failures"] {
+        assert!(
+            summary["solve"].get(key).is_some(),
+            "summary.solve lacks `{key}`: {}",
+            summary["solve"]
+        );
+    }
+    assert_eq!(summary["outcome"], "S1_stance_avoid", "{summary}");
+    assert_eq!(summary["steps_taken"], 0, "{summary}");
+    assert_eq!(summary["mode_switches"].as_array().map(Vec::len), Some(0));
+    assert_eq!(summary["solve"]["failures"], 0, "{}", summary["solve"]);
+    let clearance = summary["min_clearance_m"].as_f64().expect("a clearance");
+    assert!((clearance - 2.7).abs() < 0.05, "min clearance {clearance}");
+    let (median, p95, max) = (
+        summary["solve"]["median_us"].as_f64().unwrap(),
+        summary["solve"]["p95_us"].as_f64().unwrap(),
+        summary["solve"]["max_us"].as_f64().unwrap(),
+    );
+    assert!(
+        0.0 < median && median <= p95 && p95 <= max,
+        "{}",
+        summary["solve"]
+    );
+
+    // The three plots are PNG files, and stdout says where everything went.
+    for png in ["top_down.png", "rho_input.png", "velocity.png"] {
+        let path = out_dir.join(png);
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(bytes.starts_with(PNG_MAGIC), "{png} is not a PNG");
+        assert!(bytes.len() > 1000, "{png}: only {} bytes", bytes.len());
+        assert!(stdout.contains(&path.display().to_string()), "{stdout}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn no_plots_writes_log_and_summary_only() {
+    let dir = temp_dir("no_plots");
+    let scenario = dir.join("short.toml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO.replace("duration_s = 2.0", "duration_s = 0.5"),
+    )
+    .unwrap();
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+        "--no-plots".as_ref(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let csv = std::fs::read_to_string(out_dir.join("log.csv")).expect("log.csv");
+    assert_eq!(csv.lines().count(), 1 + 500);
+    assert!(out_dir.join("summary.json").is_file());
+    let pngs: Vec<_> = std::fs::read_dir(&out_dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+        .collect();
+    assert!(pngs.is_empty(), "--no-plots wrote {pngs:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A malformed scenario: exit code 2, a `file:line:col: message` on stderr, nothing written.
+#[test]
+fn malformed_scenario_exits_2_with_a_located_message() {
+    let dir = temp_dir("malformed");
+    let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
+    let out_dir = dir.join("out");
+    let out = run(&[
+        "run".as_ref(),
+        fixture.as_os_str(),
+        "--out".as_ref(),
+        out_dir.as_os_str(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = text(&out.stderr);
+    let loc = format!(
+        "{}:16:17: danger_radius is smaller than radius",
+        fixture.display()
+    );
+    assert!(stderr.contains(&loc), "want `{loc}` in:\n{stderr}");
+    assert!(
+        stderr.contains("danger_radius >= radius"),
+        "help missing:\n{stderr}"
+    );
+    assert!(!out_dir.exists(), "outputs written for a rejected scenario");
+
+    // A TOML syntax error, through a relative path as a user would type it.
+    let out = Command::new(binary())
+        .current_dir(workspace_root().join("tests"))
+        .args(["run", "fixtures/bad_scenarios/syntax_error.toml", "--out"])
+        .arg(&out_dir)
+        .output()
+        .unwrap();
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains("fixtures/bad_scenarios/syntax_error.toml:3:17: invalid float"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn missing_scenario_file_names_the_path() {
+    let dir = temp_dir("missing");
+    let missing = dir.join("does_not_exist.toml");
+    let out = run(&[
+        "run".as_ref(),
+        missing.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+    ]);
+    assert_no_panic(&out);
+    assert!(
+        out.status.code().is_some_and(|c| c != 0),
+        "{}",
+        describe(&out)
+    );
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains(&missing.display().to_string()) && stderr.contains("cannot read"),
+        "{stderr}"
+    );
+    assert!(!dir.join("out").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `backend = "mujoco"` with a model file that does not exist: a clear error naming the path,
+/// not a panic, and no outputs.
+#[test]
+fn mujoco_backend_with_a_missing_model_names_the_path() {
+    let dir = temp_dir("mujoco_missing");
+    let scenario = dir.join("mujoco.toml");
+    let missing = dir.join("no_such_scene.xml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO.replace("backend = \"lipm\"", "backend = \"mujoco\"")
+            + &format!("\n[mujoco]\nmodel = {:?}\n", missing.display().to_string()),
+    )
+    .unwrap();
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert!(
+        out.status.code().is_some_and(|c| c != 0),
+        "{}",
+        describe(&out)
+    );
+    let stderr = text(&out.stderr);
+    assert!(
+        stderr.contains(&missing.display().to_string()),
+        "the message must name the model path:\n{stderr}"
+    );
+    assert!(!dir.join("out").join("log.csv").exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A short MuJoCo run through the CLI writes the whole-body plots and summary section.
+#[test]
+fn mujoco_run_writes_whole_body_outputs() {
+    let dir = temp_dir("mujoco_run");
+    let scenario = dir.join("mujoco.toml");
+    std::fs::write(
+        &scenario,
+        QUIET_SCENARIO
+            .replace("backend = \"lipm\"", "backend = \"mujoco\"")
+            .replace("duration_s = 2.0", "duration_s = 0.3"),
+    )
+    .unwrap();
+    let out = run(&[
+        "run".as_ref(),
+        scenario.as_os_str(),
+        "--out".as_ref(),
+        dir.join("out").as_os_str(),
+        "-q".as_ref(),
+    ]);
+    assert!(out.status.success(), "{}", describe(&out));
+    for f in [
+        "log.csv",
+        "summary.json",
+        "torques.png",
+        "contact_forces.png",
+        "com_tracking.png",
+    ] {
+        assert!(
+            dir.join("out").join(f).is_file(),
+            "{f} missing: {}",
+            describe(&out)
+        );
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["whole_body"]["osc_solve_median_us"]
+            .as_f64()
+            .is_some_and(|x| x > 0.0),
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Command-line mistakes are clap's usage errors (exit 2), not panics.
+#[test]
+fn usage_errors_exit_2() {
+    for args in [
+        &[][..],
+        &["run"][..],
+        &["run", "x.toml"][..],
+        &["fly", "x.toml", "--out", "o"][..],
+    ] {
+        let out = Command::new(binary()).args(args).output().unwrap();
+        assert_no_panic(&out);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
+        assert!(!out.stderr.is_empty(), "{args:?}: no message");
+    }
+}
+
+/// `sweep` prints one row per variant (nominal first) and how many end as the nominal does; a
+/// quiet stand ends `S1` in every variant. A bad file exits 2 with the located message.
+#[test]
+fn sweep_tabulates_the_variants_of_a_scenario() {
+    let dir = temp_dir("sweep");
+    let scenario = dir.join("quiet.toml");
+    std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
+    let out = run(&["sweep".as_ref(), scenario.as_os_str()]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = text(&out.stdout);
+    let rows: Vec<&str> = stdout.lines().skip(2).collect();
+    let names = [
+        "nominal",
+        "solver clarabel",
+        "linearization current_com",
+        "duration 2.6 s",
+    ];
+    assert_eq!(rows.len(), names.len() + 1, "{stdout}");
+    for (row, name) in rows.iter().zip(names) {
+        assert!(row.starts_with(name), "row `{row}` is not `{name}`");
+        assert!(row.contains(" S1 "), "{row}");
+    }
+    assert_eq!(
+        rows[names.len()],
+        "3 of 3 variants end as the nominal run does (S1)"
+    );
+
+    let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
+    let out = run(&["sweep".as_ref(), fixture.as_os_str()]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(
+        text(&out.stderr).contains("danger_radius is smaller than radius"),
+        "{}",
+        describe(&out)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

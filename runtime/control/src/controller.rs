@@ -1,0 +1,957 @@
+//! The whole-body controller: one call per 1 kHz tick, the robot's measurements in, motor
+//! torques and a fixed-size telemetry record out (paper Sec. II-D).
+//!
+//! Per tick: decode the measurements, estimate the state (contact-aided filter; the feet the
+//! contact schedule loads), choose the state the controller uses (the estimate; the simulator's
+//! true state only as a diagnosis, `StateSource::GroundTruth`), adopt the newest MPC plan, detect
+//! touchdowns, build the OSC reference, solve the OSC, pass the torques through the supervisor.
+//!
+//! The MPCs run in their own thread ([`crate::mpc_worker`]) at 200 Hz: every fifth tick (and at
+//! once after a touchdown) the tick posts the state and the gait; the answer is adopted by a later
+//! tick. Under [`MpcSchedule::Lockstep`] (simulation, whose time is virtual) the answer to a
+//! request made at tick k is adopted at exactly tick k + latency, waiting for it if need be, so
+//! runs are deterministic; under [`MpcSchedule::Realtime`] the tick adopts whatever answer has
+//! arrived and never waits. A plan is adopted only if no touchdown happened after it was asked
+//! for (the gait's epoch), and its CoM reference segment starts at the request's state and time.
+//!
+//! CoM reference between MPC solves: the LIPM from the state at the request, under the CoP the
+//! MPC commands, `p(tau) = u + (p0 - u) cosh(w tau) + v0/w sinh(w tau)`, with the LIPM
+//! acceleration `w^2 (p - u)` as feed-forward, so the OSC realises the planned CoP. A
+//! [`Sway`] replaces the MPC with a sinusoidal CoM reference (with its exact acceleration).
+//!
+//! Stepping: the step clock is the gait's (0.4 s steps); the swing foot's toe and heel track a
+//! [`SwingTrajectory`] to the step MPC's foothold, refit at every adopted plan. The swing ends on
+//! contact, the step on the clock: a swing foot detected on the ground (kinematic test,
+//! [`swing_foot_down`]) before the period ends joins the support at once, and the robot is in
+//! double support until the clock ends the step; one still in the air at the end keeps
+//! descending and single support is extended until it is detected (or [`MAX_LATE_TOUCHDOWN_S`]
+//! passes). At the step's end the foot's measured position becomes the new stance foot and the
+//! MPC replans at once. In single support the CoM is tracked along x only: the line-contact
+//! foot can move the CoP along itself (toe to heel) but not across.
+//!
+//! A run that starts stepping begins with a weight shift in double support
+//! ([`GAIT_INITIATION_S`]) toward the first stance foot, which the planner fixes at rest; the
+//! step clock starts after it.
+//!
+//! The first tick initialises (estimator from the first measurements, posture, the planner's
+//! hold point and feet, the first stance) and may take a few milliseconds; every later tick
+//! allocates nothing.
+
+use crate::command::Command;
+use crate::estimator::{Estimator, EstimatorParams, pelvis_pose};
+use crate::mpc_worker::{MpcRequest, MpcResponse, MpcWorker, PlannerGone, RequestKind};
+use crate::obstacles::Tracks;
+use crate::osc::{OscController, OscError, OscReference, OscStatus};
+use crate::planner::{Gait, Planner, PlannerConfig, PlannerError, Switch, TickSolves};
+use crate::robot::NU;
+use crate::sensors::Sensors;
+use crate::supervisor::{Supervisor, SupervisorReport};
+use crate::swing::SwingTrajectory;
+use crate::types::{Mode, Side};
+use cassie_abi::CassieOut;
+use cassie_generated::cassie::{NQ, NV, Tick};
+use cassie_generated::osc::COM_WEIGHT;
+use std::time::Instant;
+
+/// Control period (1 kHz).
+pub const CONTROL_DT_S: f64 = 0.001;
+/// MPC period in control ticks (200 Hz).
+pub const MPC_EVERY_TICKS: u64 = 5;
+/// Time over which the pelvis height reference moves from the start height to the command.
+pub const HEIGHT_RAMP_S: f64 = 1.0;
+/// After a touchdown the new stance foot is kept out of the estimator's leg-kinematics update
+/// for this long (s): at the scheduled touchdown the foot may still be landing or bouncing, and
+/// anchoring a moving foot corrupts the pelvis velocity (the IMU bridges the gap).
+pub const ESTIMATOR_SETTLE_S: f64 = 0.03;
+/// Touchdown detection: the swing foot counts as down within this height of the stance foot.
+pub const CONTACT_HEIGHT_M: f64 = 0.003;
+/// A touchdown is not detected before this fraction of the step period (lift-off transients).
+pub const TOUCHDOWN_EARLIEST_PHASE: f64 = 0.6;
+/// A step overdue by this long ends without a detected contact (the planner must go on).
+pub const MAX_LATE_TOUCHDOWN_S: f64 = 0.1;
+/// CoM x/y task weights in single support (see the reference construction).
+pub const SINGLE_SUPPORT_COM_WEIGHT: [f64; 2] = [COM_WEIGHT[0], 0.0];
+/// Gait initiation: a run that starts stepping first shifts its weight in double support for
+/// this long, the CoM accelerating uniformly toward the first stance foot, and only then lifts
+/// the other foot. Lifting at once from rest put the CoM 13 cm beside the lone stance foot: it
+/// fell toward the swing side at up to 0.76 m/s and the first step had to land 0.3 m out.
+pub const GAIT_INITIATION_S: f64 = 0.3;
+/// CoM speed toward the first stance foot at the end of the weight shift, m/s.
+pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
+/// Time over which a sway's amplitude fades in (the reference starts at rest).
+pub const SWAY_FADE_S: f64 = 2.0;
+/// Longest tick-to-tick interval the estimator and the step clock accept, s (a longer gap is
+/// a stalled loop; the clock does not jump).
+pub const MAX_TICK_DT_S: f64 = 0.01;
+
+/// Which state the whole-body controller uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateSource {
+    /// The contact-aided estimator fed with the robot's measurements (default; all a robot has).
+    Estimated,
+    /// The simulator's true state, passed in by an in-process simulation (a diagnosis, not a
+    /// result; the estimate is still computed and logged).
+    GroundTruth,
+}
+
+/// The horizontal velocity the MPCs get as the LIPM state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcVelocity {
+    /// The whole-body CoM velocity (default).
+    Com,
+    /// The angular momentum about the point on the ground below the CoM, over `m H` (the ALIP
+    /// state): the CoM velocity plus the centroidal angular momentum's share, `L_com / (m H)`.
+    /// Gravity alone changes that momentum on a line foot, while the swing leg's motion moves
+    /// the CoM velocity but not it, so it is the quantity the pendulum model predicts.
+    AngularMomentum,
+}
+
+/// A sinusoidal CoM reference replacing the MPC's: `amplitude sin(2 pi f t)` along one axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sway {
+    pub amplitude_m: f64,
+    pub frequency_hz: f64,
+    /// 0 = x, 1 = y.
+    pub axis: usize,
+}
+
+/// When an MPC answer is adopted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MpcSchedule {
+    /// The answer to a request made at tick k is adopted at tick k + `latency_ticks` (at least
+    /// 1), waiting for it if it is late: deterministic, for simulation in lockstep. It models a
+    /// robot whose MPC always finishes within that many ticks; late answers are counted.
+    Lockstep { latency_ticks: u32 },
+    /// The newest answer is adopted when it arrives; the tick never waits (the robot).
+    Realtime,
+}
+
+impl Default for MpcSchedule {
+    fn default() -> Self {
+        MpcSchedule::Lockstep { latency_ticks: 1 }
+    }
+}
+
+/// Everything the controller is configured with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControllerConfig {
+    pub planner: PlannerConfig,
+    pub state: StateSource,
+    /// Commanded pelvis height while standing, m.
+    pub pelvis_height_m: f64,
+    pub mpc_velocity: MpcVelocity,
+    pub sway: Option<Sway>,
+    pub mpc_schedule: MpcSchedule,
+    pub estimator: EstimatorParams,
+}
+
+/// FACTS: pelvis height 0.9 m standing.
+pub const DEFAULT_PELVIS_HEIGHT_M: f64 = 0.9;
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        ControllerConfig {
+            planner: PlannerConfig::default(),
+            state: StateSource::Estimated,
+            pelvis_height_m: DEFAULT_PELVIS_HEIGHT_M,
+            mpc_velocity: MpcVelocity::Com,
+            sway: None,
+            mpc_schedule: MpcSchedule::default(),
+            estimator: EstimatorParams::default(),
+        }
+    }
+}
+
+/// Why the controller could not be built.
+#[derive(Debug, thiserror::Error)]
+pub enum ControllerError {
+    #[error(transparent)]
+    Planner(#[from] PlannerError),
+    #[error(transparent)]
+    Osc(#[from] OscError),
+    #[error("cannot start the MPC thread: {0}")]
+    Thread(#[from] std::io::Error),
+}
+
+/// One tick's inputs.
+#[derive(Debug, Clone, Copy)]
+pub struct TickInput<'a> {
+    /// Controller time, seconds (0 at the first tick).
+    pub t_s: f64,
+    /// The robot's latest packet, decoded.
+    pub robot: &'a CassieOut,
+    /// The obstacles now.
+    pub tracks: &'a Tracks,
+    /// The command in force (with its preview).
+    pub command: &'a Command,
+    /// Diagnosis only: the simulator's true `(q, v)`, used under `StateSource::GroundTruth`.
+    pub ground_truth: Option<(&'a [f64; NQ], &'a [f64; NV])>,
+}
+
+/// How a swing foot came down, relative to the end of the step period.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TouchdownKind {
+    /// Detected before the period ended (double support until it ends).
+    Early,
+    /// Detected after it (single support was extended).
+    Late,
+    /// Not detected within [`MAX_LATE_TOUCHDOWN_S`]; the step ended anyway.
+    Undetected,
+}
+
+/// A step's end: the foot that landed and where (world x/y).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touchdown {
+    pub side: Side,
+    pub pos_in_world: [f64; 2],
+    pub kind: TouchdownKind,
+}
+
+/// An MPC plan adopted this tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MpcTelemetry {
+    /// When it was asked for (controller time).
+    pub t_request_s: f64,
+    pub solves: TickSolves,
+    /// Lockstep: the answer was not ready when the simulation reached its tick, and the tick
+    /// waited for it (a lockstep simulation runs faster than real time, so this is not a missed
+    /// real-time deadline). Always false in real time: the tick never waits.
+    pub late: bool,
+}
+
+/// Wall-clock costs of the tick, microseconds (never in the deterministic log).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TickTiming {
+    /// Whole tick (decode to torques), less any lockstep wait for the MPC.
+    pub tick_us: f64,
+    /// OSC step (dynamics, PD laws, QP fill and solve).
+    pub osc_us: f64,
+    /// Time the tick waited for a late MPC answer (lockstep only).
+    pub mpc_wait_us: f64,
+}
+
+/// The fixed-size record of one tick: what the controller knew and did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Telemetry {
+    pub t_s: f64,
+    pub mode: Mode,
+    /// Stance foot while stepping.
+    pub stance: Option<Side>,
+    /// Feet the contact schedule loads (left, right).
+    pub support: [bool; 2],
+    /// Standing-MPC rho_input of the current step (the mode-switch monitor), metres.
+    pub rho_input_m: f64,
+    /// CoP of the plan in force (NaN under a sway reference).
+    pub cop_in_world: [f64; 2],
+    pub cmd_vel: [f64; 2],
+    /// The gait's footholds (left, right).
+    pub feet: [[f64; 2]; 2],
+    /// CoM position and velocity of the state the controller used.
+    pub com: [f64; 3],
+    pub com_vel: [f64; 3],
+    /// CoM x/y reference and pelvis reference position (x, y from the CoM reference, z height).
+    pub com_ref: [f64; 2],
+    pub pelvis_ref: [f64; 3],
+    /// The estimator's pelvis pose `[x, y, z, roll, pitch, yaw]` and linear velocity.
+    pub pelvis_est: [f64; 6],
+    pub pelvis_vel_est: [f64; 3],
+    /// Torques sent, output side, motor order (after the supervisor).
+    pub torque: [f64; NU],
+    /// Contact forces the OSC commanded, 3 per contact point.
+    pub osc_forces: [f64; 12],
+    pub osc_status: OscStatus,
+    pub osc_iterations: u32,
+    /// A plan adopted this tick.
+    pub mpc: Option<MpcTelemetry>,
+    /// A mode switch the adopted plan made (timed at its request).
+    pub switch: Option<Switch>,
+    /// A step that ended this tick.
+    pub touchdown: Option<Touchdown>,
+    pub supervisor: SupervisorReport,
+    /// The planner thread has stopped; the last plan is kept.
+    pub planner_lost: bool,
+    pub timing: TickTiming,
+}
+
+/// What one tick returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickOutput {
+    /// Output-side motor torques to send, N m, motor order: finite and within the limits.
+    pub torque: [f64; NU],
+    pub telemetry: Telemetry,
+}
+
+/// A plan request in flight.
+#[derive(Debug, Clone, Copy)]
+struct Pending {
+    seq: u64,
+    t_request_s: f64,
+    /// Tick at which a lockstep schedule adopts it.
+    due_tick: u64,
+    /// CoM x/y state at the request (start of the reference segment).
+    x0: [[f64; 2]; 2],
+    gait_epoch: u64,
+    /// The gait's clock when asked.
+    t_in_step: f64,
+    /// The request told the planner of a touchdown.
+    reported_touchdown: bool,
+}
+
+/// The CoM reference segment of the plan in force: start time, start state per axis, CoP.
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    t0: f64,
+    x0: [[f64; 2]; 2],
+    cop: [f64; 2],
+}
+
+/// Set at the first tick.
+#[derive(Debug, Clone, Copy)]
+struct Start {
+    com0: [f64; 2],
+    z0: f64,
+    /// Gait initiation: the lateral direction toward the first stance foot.
+    initiation: Option<f64>,
+}
+
+/// The swing foot: side, trajectory of its centre, toe and heel offsets from the centre.
+#[derive(Debug, Clone, Copy)]
+struct Swing {
+    side: Side,
+    traj: SwingTrajectory,
+    offsets: [[f64; 3]; 2],
+}
+
+pub struct Controller {
+    config: ControllerConfig,
+    estimator: Estimator,
+    osc: OscController,
+    mpc: MpcWorker,
+    supervisor: Supervisor,
+    omega: f64,
+    start: Option<Start>,
+    ticks: u64,
+    last_t: f64,
+    gait: Gait,
+    rho: f64,
+    segment: Option<Segment>,
+    pending: Option<Pending>,
+    planner_lost: bool,
+    /// Feet carrying load this tick: both while standing, the stance foot while stepping.
+    stance: [bool; 2],
+    swing: Option<Swing>,
+    replan: bool,
+    /// Last touchdown time per foot: the estimator trusts a new stance foot only once the
+    /// impact has settled.
+    touched_down_at: [f64; 2],
+    /// When the step clock reached the step period with the swing foot still in the air.
+    overdue_since: Option<f64>,
+    /// The swing foot detected on the ground before the step period ended (double support).
+    landed_early: Option<Side>,
+}
+
+impl Controller {
+    /// Builds the planner (every MPC solver, in its own thread), the OSC and the estimator.
+    /// Allocates; the first [`Controller::tick`] finishes the start-up.
+    pub fn new(config: ControllerConfig) -> Result<Controller, ControllerError> {
+        let k = cassie_generated::cassie::KEYFRAME_Q;
+        // Placeholder support until the first measurements (`restart` at the first tick).
+        let feet = [[0.0, 0.135], [0.0, -0.135]];
+        let planner = Planner::new(&config.planner, [0.0, 0.0], feet)?;
+        let gait = planner.gait;
+        let osc = OscController::new(config.planner.solver, &k)?;
+        let mpc = MpcWorker::spawn(planner)?;
+        Ok(Controller {
+            estimator: Estimator::with_params(&k, &[0.0; NV], config.estimator),
+            osc,
+            mpc,
+            supervisor: Supervisor::default(),
+            omega: cassie_generated::mpc::STAND.omega2.sqrt(),
+            start: None,
+            ticks: 0,
+            last_t: 0.0,
+            gait,
+            rho: 0.0,
+            segment: None,
+            pending: None,
+            planner_lost: false,
+            stance: [true, true],
+            swing: None,
+            replan: false,
+            touched_down_at: [f64::NEG_INFINITY; 2],
+            overdue_since: None,
+            landed_early: None,
+            config,
+        })
+    }
+
+    pub fn config(&self) -> &ControllerConfig {
+        &self.config
+    }
+
+    /// The estimator (for its rejection counts and diagnostics).
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
+
+    /// The gait as the tick sees it.
+    pub fn gait(&self) -> &Gait {
+        &self.gait
+    }
+
+    /// First tick: the estimator from the first measurements, the OSC's posture, the planner's
+    /// hold point and support, and (when starting to step) the first stance, asked of the planner
+    /// thread and waited for (the robot is at rest; this is start-up, not the loop).
+    fn start_up(&mut self, s: &Sensors, input: &TickInput) {
+        self.estimator = Estimator::from_first_sample(s, self.config.estimator);
+        let (q0, v0) = match (self.config.state, input.ground_truth) {
+            (StateSource::GroundTruth, Some((q, v))) => (*q, *v),
+            _ => self.estimator.state(),
+        };
+        self.osc.set_posture(&q0);
+        let t = self.osc.dynamics(&q0, &v0);
+        let foot = |k: usize| {
+            let p = &t.contact_pos;
+            [
+                0.5 * (p[6 * k] + p[6 * k + 3]),
+                0.5 * (p[6 * k + 1] + p[6 * k + 4]),
+            ]
+        };
+        let feet = [foot(0), foot(1)];
+        let com0 = [t.com[0], t.com[1]];
+        let z0 = t.pelvis_pos[2];
+        let seq = self.mpc.post(MpcRequest {
+            seq: 0,
+            kind: RequestKind::Start { com0, feet },
+            t_s: input.t_s,
+            x0: [com0[0], 0.0, com0[1], 0.0],
+            gait: self.gait,
+            tracks: *input.tracks,
+            command: *input.command,
+        });
+        let mut initiation = None;
+        match self.mpc.wait_for(seq) {
+            Ok(r) => {
+                self.gait = r.gait;
+                if self.config.sway.is_none()
+                    && let Some(side) = r.first_stance
+                {
+                    initiation = Some((feet[side.index()][1] - com0[1]).signum());
+                }
+            }
+            Err(PlannerGone) => self.planner_lost = true,
+        }
+        self.start = Some(Start {
+            com0,
+            z0,
+            initiation,
+        });
+    }
+
+    /// One control tick. Never panics and never allocates after the first; see the module docs.
+    pub fn tick(&mut self, input: &TickInput) -> TickOutput {
+        let t_clock = Instant::now();
+        let t_s = input.t_s;
+        let sensors = Sensors::from_packet(input.robot, t_s);
+        let first = self.start.is_none();
+        if first {
+            self.start_up(&sensors, input);
+        }
+        let start = self.start.unwrap_or(Start {
+            com0: [0.0; 2],
+            z0: DEFAULT_PELVIS_HEIGHT_M,
+            initiation: None,
+        });
+        let dt = if first {
+            0.0
+        } else {
+            (t_s - self.last_t).clamp(0.0, MAX_TICK_DT_S)
+        };
+        let tick = self.ticks;
+        self.ticks += 1;
+        self.last_t = t_s;
+
+        let est_stance = std::array::from_fn(|k| {
+            self.stance[k] && t_s - self.touched_down_at[k] >= ESTIMATOR_SETTLE_S
+        });
+        let (qe, ve) = if first {
+            self.estimator.state()
+        } else {
+            self.estimator.update(&sensors, est_stance, dt)
+        };
+        let (q, v): ([f64; NQ], [f64; NV]) = match (self.config.state, input.ground_truth) {
+            (StateSource::GroundTruth, Some((q, v))) => (*q, *v),
+            _ => (qe, ve),
+        };
+        let t_ctrl = self.osc.dynamics(&q, &v);
+        let (com_c, comv_c) = com_state(t_ctrl, &v);
+
+        // 1. The plan asked for earlier, if it is due (lockstep) or has arrived (real time).
+        let (mpc_telemetry, switch, mpc_wait_us) = self.adopt_plan(t_s, tick, &q, &v);
+
+        // 2. Touchdown (contact-driven swing, clock-driven step): a swing foot detected on the
+        // ground before the step period ends joins the support at once (double support until
+        // the clock ends the step); one still in the air at the end keeps descending (single
+        // support is extended) until detected or MAX_LATE_TOUCHDOWN_S. The step ends where the
+        // foot landed, not where it was planned.
+        let t_ctrl = self.osc.dynamics(&q, &v);
+        let mut end_step = None;
+        if let Some(sw) = &self.swing {
+            let side = sw.side;
+            let phase = self.gait.t_in_step / Gait::step_period_s();
+            let down =
+                phase >= TOUCHDOWN_EARLIEST_PHASE && swing_foot_down(t_ctrl, &v, side.index());
+            let overdue_s = self.overdue_since.map_or(0.0, |t0| t_s - t0);
+            if down && self.overdue_since.is_none() {
+                self.landed_early = Some(side);
+                self.touched_down_at[side.index()] = t_s;
+                self.swing = None;
+            } else if down || overdue_s > MAX_LATE_TOUCHDOWN_S {
+                self.touched_down_at[side.index()] = t_s;
+                end_step = Some(if down {
+                    TouchdownKind::Late
+                } else {
+                    TouchdownKind::Undetected
+                });
+            }
+        } else if self.landed_early.is_some() && self.gait.step_overdue() {
+            end_step = Some(TouchdownKind::Early);
+        }
+        let mut touchdown = None;
+        if let Some(kind) = end_step
+            && let Some((side, _planned)) = self.gait.touchdown()
+        {
+            let pts = foot_points(t_ctrl, side.index());
+            let landed = mid(pts[0], pts[1]);
+            self.gait.feet[side.index()] = [landed[0], landed[1]];
+            touchdown = Some(Touchdown {
+                side,
+                pos_in_world: [landed[0], landed[1]],
+                kind,
+            });
+            self.swing = None;
+            self.landed_early = None;
+            self.replan = true;
+            self.overdue_since = None;
+        }
+        if self.gait.step_overdue() && self.landed_early.is_none() {
+            self.overdue_since.get_or_insert(t_s);
+        }
+
+        // 3. Reference: gait initiation, sway, or the MPC's CoP through the LIPM; a new plan is
+        // asked for every MPC period and after a touchdown.
+        let omega = self.omega;
+        let initiating = start.initiation.is_some() && t_s < GAIT_INITIATION_S;
+        let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(dir) = start.initiation
+            && initiating
+        {
+            // Reported CoP: the LIPM's for this acceleration, `p - a / w^2` (toward the swing
+            // foot, pushing the CoM toward the stance foot).
+            let a = dir * GAIT_INITIATION_SPEED_MPS / GAIT_INITIATION_S;
+            let p = [start.com0[0], start.com0[1] + 0.5 * a * t_s * t_s];
+            (
+                p,
+                [0.0, a * t_s],
+                [0.0, a],
+                [p[0], p[1] - a / (omega * omega)],
+            )
+        } else if let Some(sw) = &self.config.sway {
+            let (p, vel, acc) = sway_reference(sw, start.com0, t_s);
+            (p, vel, acc, [f64::NAN; 2])
+        } else {
+            // The MPC pauses between a detected or overdue touchdown and the end of the step:
+            // its decision for this step (the foothold) is already executed or being executed,
+            // and replanning it would move a foot that is down (measured: replanning during the
+            // double support cost 10-20 % of the walking speed). The current segment, under the
+            // stance foot, continues; the next MPC tick starts the next step.
+            let paused = self.overdue_since.is_some() || self.landed_early.is_some();
+            let due = tick.is_multiple_of(MPC_EVERY_TICKS) && !paused;
+            if (due || (self.segment.is_none() && self.pending.is_none()) || self.replan)
+                && !self.planner_lost
+            {
+                self.replan = false;
+                let comv_mpc = match self.config.mpc_velocity {
+                    MpcVelocity::Com => [comv_c[0], comv_c[1]],
+                    MpcVelocity::AngularMomentum => alip_velocity(t_ctrl, &v, self.stance),
+                };
+                self.request_plan(
+                    t_s,
+                    tick,
+                    [com_c[0], comv_mpc[0], com_c[1], comv_mpc[1]],
+                    [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]],
+                    input,
+                );
+            }
+            let seg = self.segment.unwrap_or(Segment {
+                t0: t_s,
+                x0: [[com_c[0], 0.0], [com_c[1], 0.0]],
+                cop: start.com0,
+            });
+            let tau = t_s - seg.t0;
+            let (ch, sh) = ((omega * tau).cosh(), (omega * tau).sinh());
+            let mut p = [0.0; 2];
+            let mut vel = [0.0; 2];
+            let mut acc = [0.0; 2];
+            for a in 0..2 {
+                let e = seg.x0[a][0] - seg.cop[a];
+                p[a] = seg.cop[a] + e * ch + seg.x0[a][1] / omega * sh;
+                vel[a] = e * omega * sh + seg.x0[a][1] * ch;
+                acc[a] = omega * omega * (p[a] - seg.cop[a]);
+            }
+            (p, vel, acc, seg.cop)
+        };
+        let (h_ref, hd_ref) = ramp(start.z0, self.config.pelvis_height_m, t_s, HEIGHT_RAMP_S);
+
+        // 4. Contact schedule (time-based, from the step clock) and swing targets; the OSC.
+        self.stance = match (self.gait.mode, &self.swing) {
+            (Mode::Step, Some(sw)) => {
+                let k = sw.side.index();
+                [k != 0, k != 1]
+            }
+            _ => [true, true],
+        };
+        let t_ctrl = self.osc.dynamics(&q, &v);
+        let mut contact_acc = [0.0; 12];
+        if let Some(sw) = &self.swing {
+            let k = sw.side.index();
+            let r = sw.traj.at(t_s);
+            for (j, o) in sw.offsets.iter().enumerate() {
+                let row = 3 * (2 * k + j);
+                for a in 0..3 {
+                    let p = t_ctrl.contact_pos[row + a];
+                    let vel = dot(&t_ctrl.contact_jac[(row + a) * NV..(row + a + 1) * NV], &v);
+                    contact_acc[row + a] = r.a[a]
+                        + cassie_generated::osc::SWING_KP * (r.p[a] + o[a] - p)
+                        + cassie_generated::osc::SWING_KD * (r.v[a] - vel);
+                }
+            }
+        }
+        let reference = OscReference {
+            com: com_ref,
+            com_vel: com_vel_ref,
+            com_acc: com_acc_ref,
+            pelvis_height: h_ref,
+            pelvis_height_vel: hd_ref,
+            yaw: 0.0,
+            stance: self.stance,
+            contact_acc,
+            // In single support the CoM is an inverted pendulum over a line-contact foot: its
+            // horizontal motion is governed by where the MPC puts the next foot, not by tracking
+            // (which would fight the stance foot); only double support tracks the planned CoM.
+            com_weight: if self.stance == [true, true] {
+                [COM_WEIGHT[0], COM_WEIGHT[1]]
+            } else {
+                SINGLE_SUPPORT_COM_WEIGHT
+            },
+        };
+        let out = self.osc.tick(t_s, &q, &v, &reference);
+        let (torque, supervisor) = self.supervisor.check_torques(&out.tau, input.robot);
+
+        // The step clock starts with the first step, after the weight shift.
+        if !initiating {
+            self.gait.advance_clock_until_touchdown(dt);
+        }
+
+        let telemetry = Telemetry {
+            t_s,
+            mode: self.gait.mode,
+            stance: (self.gait.mode == Mode::Step).then_some(self.gait.stance),
+            support: self.stance,
+            rho_input_m: self.rho,
+            cop_in_world: cop,
+            cmd_vel: input.command.velocity_at(t_s),
+            feet: self.gait.feet,
+            com: com_c,
+            com_vel: comv_c,
+            com_ref,
+            pelvis_ref: [com_ref[0], com_ref[1], h_ref],
+            pelvis_est: pelvis_pose(&qe),
+            pelvis_vel_est: [ve[0], ve[1], ve[2]],
+            torque,
+            osc_forces: out.forces,
+            osc_status: out.status,
+            osc_iterations: out.iterations,
+            mpc: mpc_telemetry,
+            switch,
+            touchdown,
+            supervisor,
+            planner_lost: self.planner_lost,
+            timing: TickTiming {
+                // A lockstep wait is virtual time (the simulation waits, a robot would adopt the
+                // plan later): not the tick's cost.
+                tick_us: (t_clock.elapsed().as_secs_f64() * 1e6 - mpc_wait_us).max(0.0),
+                osc_us: out.solve_us,
+                mpc_wait_us,
+            },
+        };
+        TickOutput { torque, telemetry }
+    }
+
+    /// Posts a plan request with the current gait.
+    fn request_plan(
+        &mut self,
+        t_s: f64,
+        tick: u64,
+        x0_mpc: [f64; 4],
+        x0_segment: [[f64; 2]; 2],
+        input: &TickInput,
+    ) {
+        let seq = self.mpc.post(MpcRequest {
+            seq: 0,
+            kind: RequestKind::Plan,
+            t_s,
+            x0: x0_mpc,
+            gait: self.gait,
+            tracks: *input.tracks,
+            command: *input.command,
+        });
+        let latency = match self.config.mpc_schedule {
+            MpcSchedule::Lockstep { latency_ticks } => u64::from(latency_ticks.max(1)),
+            MpcSchedule::Realtime => 1,
+        };
+        self.pending = Some(Pending {
+            seq,
+            t_request_s: t_s,
+            due_tick: tick + latency,
+            x0: x0_segment,
+            gait_epoch: self.gait.epoch,
+            t_in_step: self.gait.t_in_step,
+            reported_touchdown: self.gait.just_touched_down,
+        });
+    }
+
+    /// Adopts the pending plan when its time has come: returns its telemetry, the switch it made
+    /// and how long the tick waited for it.
+    fn adopt_plan(
+        &mut self,
+        t_s: f64,
+        tick: u64,
+        q: &[f64; NQ],
+        v: &[f64; NV],
+    ) -> (Option<MpcTelemetry>, Option<Switch>, f64) {
+        let Some(p) = self.pending else {
+            return (None, None, 0.0);
+        };
+        let mut waited_us = 0.0;
+        let mut late = false;
+        let response: MpcResponse = match self.config.mpc_schedule {
+            MpcSchedule::Lockstep { .. } => {
+                if tick < p.due_tick {
+                    return (None, None, 0.0);
+                }
+                let t0 = Instant::now();
+                match self.mpc.poll().filter(|r| r.seq >= p.seq) {
+                    Some(r) => r,
+                    None => match self.mpc.wait_for(p.seq) {
+                        Ok(r) => {
+                            late = true;
+                            waited_us = t0.elapsed().as_secs_f64() * 1e6;
+                            r
+                        }
+                        Err(PlannerGone) => {
+                            self.planner_lost = true;
+                            self.pending = None;
+                            return (None, None, 0.0);
+                        }
+                    },
+                }
+            }
+            MpcSchedule::Realtime => match self.mpc.poll().filter(|r| r.seq >= p.seq) {
+                Some(r) => r,
+                None => return (None, None, 0.0),
+            },
+        };
+        self.pending = None;
+        let Some(out) = response.output else {
+            return (None, None, waited_us);
+        };
+        let telemetry = MpcTelemetry {
+            t_request_s: p.t_request_s,
+            solves: out.solves,
+            late,
+        };
+        // A touchdown since the request makes the plan stale: the touchdown has asked for a new
+        // one already.
+        if p.gait_epoch != self.gait.epoch {
+            return (Some(telemetry), None, waited_us);
+        }
+        let g = response.gait;
+        self.gait.mode = g.mode;
+        self.gait.stance = g.stance;
+        self.gait.next_foothold = g.next_foothold;
+        if p.reported_touchdown {
+            self.gait.just_touched_down = false;
+        }
+        if g.mode == Mode::Step {
+            // The planner's clock at the request (0 after a switch) plus the time since.
+            let elapsed = (self.gait.t_in_step - p.t_in_step).max(0.0);
+            let since_request = if out.switch.is_some() {
+                t_s - p.t_request_s
+            } else {
+                elapsed
+            };
+            self.gait.t_in_step = (g.t_in_step + since_request).min(Gait::step_period_s());
+        }
+        self.rho = out.rho_input_m;
+        self.segment = Some(Segment {
+            t0: p.t_request_s,
+            x0: p.x0,
+            cop: out.cop,
+        });
+        let t_ctrl = self.osc.dynamics(q, v);
+        if self.gait.mode == Mode::Step && self.landed_early.is_none() {
+            let side = self.gait.stance.other();
+            let target = self.gait.next_foothold;
+            match &mut self.swing {
+                Some(sw) if sw.side == side => {
+                    if let Some(tg) = target {
+                        sw.traj.retarget(t_s, tg);
+                    }
+                }
+                _ => {
+                    // Lift-off: the swing foot's centre and each point's offset from it.
+                    let k = side.index();
+                    let pts = foot_points(t_ctrl, k);
+                    let c = mid(pts[0], pts[1]);
+                    let t1 = t_s + (Gait::step_period_s() - self.gait.t_in_step);
+                    let traj = SwingTrajectory::new(
+                        t_s,
+                        t1,
+                        c,
+                        target.unwrap_or([c[0], c[1]]),
+                        cassie_generated::osc::SWING_APEX_M,
+                        cassie_generated::osc::SWING_TOUCHDOWN_MPS,
+                    );
+                    self.swing = Some(Swing {
+                        side,
+                        traj,
+                        offsets: [sub(pts[0], c), sub(pts[1], c)],
+                    });
+                }
+            }
+        } else if self.gait.mode != Mode::Step {
+            self.swing = None;
+            self.landed_early = None;
+        }
+        (Some(telemetry), out.switch, waited_us)
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// CoM position and velocity of a tick.
+fn com_state(t: &Tick, v: &[f64; NV]) -> ([f64; 3], [f64; 3]) {
+    let vel = std::array::from_fn(|a| dot(&t.com_jac[a * NV..(a + 1) * NV], v));
+    (t.com, vel)
+}
+
+/// Centroidal angular momentum (about the CoM, world) of a tick at velocity `v`. The first six
+/// rows of `M v` are the momentum conjugate to the root velocity: rows 0..3 the linear momentum
+/// (world), rows 3..6 the angular momentum about the root origin in the root frame (the root
+/// angular velocity is in the root frame). Armature sits on hinge rows only, so it does not
+/// enter.
+pub fn centroidal_angular_momentum(t: &Tick, v: &[f64; NV]) -> [f64; 3] {
+    let h: [f64; 6] = std::array::from_fn(|r| dot(&t.mass_matrix[r * NV..(r + 1) * NV], v));
+    let r = &t.pelvis_rot;
+    let l_o: [f64; 3] =
+        std::array::from_fn(|i| r[3 * i] * h[3] + r[3 * i + 1] * h[4] + r[3 * i + 2] * h[5]);
+    let d = sub(t.com, t.pelvis_pos);
+    let lin = [h[0], h[1], h[2]];
+    [
+        l_o[0] - (d[1] * lin[2] - d[2] * lin[1]),
+        l_o[1] - (d[2] * lin[0] - d[0] * lin[2]),
+        l_o[2] - (d[0] * lin[1] - d[1] * lin[0]),
+    ]
+}
+
+/// The ALIP velocity of a tick (see [`MpcVelocity::AngularMomentum`]): the angular momentum
+/// about the ground point below the CoM, `L = L_com + m H e_z x v_com`, over `m H`, as a
+/// horizontal velocity: `v + (L_com,y, -L_com,x) / (m H)`. `H` is the CoM height over the
+/// loaded feet's contact points (relative, so it holds on the estimate as on the true state).
+fn alip_velocity(t: &Tick, v: &[f64; NV], stance: [bool; 2]) -> [f64; 2] {
+    let (com, vel) = com_state(t, v);
+    let l = centroidal_angular_momentum(t, v);
+    let (mut z, mut n) = (0.0, 0.0);
+    for k in (0..2).filter(|&k| stance[k]) {
+        for p in foot_points(t, k) {
+            z += p[2];
+            n += 1.0;
+        }
+    }
+    let h = com[2] - if n > 0.0 { z / n } else { 0.0 };
+    let mh = cassie_generated::cassie::TOTAL_MASS * h.max(0.1);
+    [vel[0] + l[1] / mh, vel[1] - l[0] / mh]
+}
+
+/// Toe and heel of foot `k` (0 left, 1 right), world, from a tick (CONTACT_POINTS order).
+fn foot_points(t: &Tick, k: usize) -> [[f64; 3]; 2] {
+    let p = &t.contact_pos;
+    let o = 6 * k;
+    [[p[o], p[o + 1], p[o + 2]], [p[o + 3], p[o + 4], p[o + 5]]]
+}
+
+fn mid(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| 0.5 * (a[i] + b[i]))
+}
+
+fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    std::array::from_fn(|i| a[i] - b[i])
+}
+
+/// Kinematic touchdown detection on flat ground: the swing foot's lower point (toe or heel) is
+/// within [`CONTACT_HEIGHT_M`] of the stance foot's lower point and not rising. Relative heights
+/// come from the leg kinematics and the pelvis orientation only, so the test holds on the
+/// estimate as on the true state (the estimator's absolute height may drift).
+fn swing_foot_down(t: &Tick, v: &[f64; NV], swing: usize) -> bool {
+    let low = |k: usize| {
+        let p = foot_points(t, k);
+        p[0][2].min(p[1][2])
+    };
+    let rows = [3 * 2 * swing + 2, 3 * (2 * swing + 1) + 2];
+    let vz = rows
+        .iter()
+        .map(|&r| dot(&t.contact_jac[r * NV..(r + 1) * NV], v))
+        .fold(f64::INFINITY, f64::min);
+    low(swing) - low(1 - swing) < CONTACT_HEIGHT_M && vz <= 0.05
+}
+
+/// The CoM reference of a [`Sway`] about `com0` at `t_s`: position, velocity and acceleration.
+/// The amplitude fades in over [`SWAY_FADE_S`] (smooth envelope `e`), so the reference starts at
+/// rest; the derivatives are exact.
+pub fn sway_reference(sw: &Sway, com0: [f64; 2], t_s: f64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+    let w = std::f64::consts::TAU * sw.frequency_hz;
+    let (e, de, dde) = if t_s < SWAY_FADE_S {
+        let k = std::f64::consts::PI / SWAY_FADE_S;
+        (
+            0.5 * (1.0 - (k * t_s).cos()),
+            0.5 * k * (k * t_s).sin(),
+            0.5 * k * k * (k * t_s).cos(),
+        )
+    } else {
+        (1.0, 0.0, 0.0)
+    };
+    let (sn, cs) = ((w * t_s).sin(), (w * t_s).cos());
+    let a = sw.amplitude_m;
+    let mut p = com0;
+    let mut vel = [0.0; 2];
+    let mut acc = [0.0; 2];
+    let axis = sw.axis.min(1);
+    p[axis] += a * e * sn;
+    vel[axis] = a * (de * sn + e * w * cs);
+    acc[axis] = a * (dde * sn + 2.0 * de * w * cs - e * w * w * sn);
+    (p, vel, acc)
+}
+
+/// Smooth (cosine) ramp from `a` to `b` over `duration`: value and rate at `t`.
+pub fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
+    if t >= duration || duration <= 0.0 {
+        return (b, 0.0);
+    }
+    let s = std::f64::consts::PI * t / duration;
+    (
+        a + (b - a) * 0.5 * (1.0 - s.cos()),
+        (b - a) * 0.5 * s.sin() * std::f64::consts::PI / duration,
+    )
+}

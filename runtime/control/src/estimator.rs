@@ -1,0 +1,657 @@
+//! Contact-aided pelvis state estimator: from what the robot measures ([`Sensors`]) to the
+//! reduced-model state `(q, v)` of [`cassie_generated::cassie`].
+//!
+//! - Orientation and angular velocity: the IMU directly, its heading at start removed (the
+//!   world frame's x axis is the robot's heading when the controller started); the IMU frame is
+//!   the pelvis frame ([`crate::robot::IMU_OFFSET_IN_PELVIS`], no rotation).
+//! - Joints: hip roll/yaw/pitch, knee and foot from the motor encoders (output side); shin and
+//!   tarsus from the joint encoders. In this model the foot motor drives the foot joint directly,
+//!   so the foot-joint encoder measures the same angle as the foot motor; the motor (18-bit
+//!   encoder on the real robot, against 13 bits for the foot joint) is used and the joint
+//!   encoder is the fallback when the motor value is not finite.
+//! - Pelvis position and linear velocity (world): a Kalman filter per world axis with state
+//!   `[p, v]`. Predict with the accelerometer rotated into the world, gravity removed and the
+//!   centripetal lever-arm term of the IMU offset removed. Update, for each foot the controller
+//!   marks in contact, with leg kinematics: the foot is assumed static, its world position is
+//!   anchored at touchdown (the current estimate plus the kinematic foot offset), and then
+//!   - position: `p = anchor - (foot - pelvis)` from the generated kinematics,
+//!   - velocity: the `v` for which the foot's contact-point velocity `J [v; w; qdot]` is zero.
+//!
+//!   Per foot, the toe and heel contact points are used, each with its own anchor, but only
+//!   while it is on the ground (within [`LIFT_M`] of the foot's lowest point): a foot that rocks
+//!   onto its heel keeps the heel static while the toe moves.
+//!
+//! The three axes decouple exactly (same transition, isotropic process noise, diagonal
+//! measurement noise and an identity measurement matrix), so the filter is three 2-state
+//! filters with closed-form 2x2 algebra. No allocation after [`Estimator::new`].
+//!
+//! Robustness: every sensor group is checked before use; a NaN/inf (or a quaternion whose norm
+//! is far from 1) is rejected, the last good value is kept and the rejection is counted in
+//! [`RejectCounts`]. A non-finite kinematic measurement is skipped. The output is checked once
+//! more and the last good estimate is returned if anything is non-finite: NaN never leaves this
+//! module.
+
+use cassie_generated::cassie::{NQ, NV, Tick};
+
+use crate::robot::{CONTACT_POINT_HEIGHT_M, IMU_OFFSET_IN_PELVIS};
+use crate::sensors::Sensors;
+
+/// A contact point of a stance foot counts as on the ground when it is at most this much above
+/// the foot's other point, m. A flat foot has its toe and heel points within about 1 mm; a foot
+/// rocking onto its heel or toe (at impacts, or when the ankle is limp) lifts the other point,
+/// which then moves and must not be assumed static. 3 mm is 1.6 degrees of foot pitch over the
+/// 11 cm between the points, ten times the height jitter encoder noise causes.
+pub const LIFT_M: f64 = 0.003;
+
+/// Innovation gate: chi-square with 2 degrees of freedom at 99.99 % (18.4). A foot that is
+/// landing, bouncing or slipping violates the static-foot model by far more (0.3-3 m/s against a
+/// 0.05 m/s measurement std, measured in MuJoCo stepping); a static one passes.
+pub const INNOVATION_GATE: f64 = 18.4;
+
+/// Gravity, world frame, m/s^2 (the model's, `cassie::GRAVITY`).
+const GRAVITY: [f64; 3] = cassie_generated::cassie::GRAVITY;
+
+/// Noise parameters of the filter (standard deviations).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimatorParams {
+    /// Process noise: white acceleration, m/s^2 per sqrt(Hz) (continuous-time). The
+    /// accelerometer's own noise (1e-2 m/s^2 per sample) is negligible; what the prediction
+    /// gets wrong is the lever-arm term `alpha x r` (angular acceleration is not measured; a few
+    /// rad/s^2 times the 9 cm offset), the sensor's 157 m/s^2 clipping at impacts and its
+    /// sample being one tick stale. 0.5 lets a 1 m/s^2 model error for 0.1 s be absorbed by
+    /// the kinematic measurements within a few ticks, while between contacts (no measurement)
+    /// the accelerometer alone carries the estimate.
+    pub accel_psd: f64,
+    /// Leg-kinematics position measurement, m. Encoder noise (2e-4 rad on shin/tarsus over a
+    /// ~1 m leg) is 0.2-0.5 mm; the model error is larger: the foot rolls on its capsule (2 cm
+    /// radius) and the contact points are not exactly where the foot touches. 5 mm.
+    pub pos_std: f64,
+    /// Leg-kinematics velocity measurement, m/s: joint-rate noise plus spring (shin/heel)
+    /// vibration and foot rocking, which the static-foot assumption ignores. 0.05 m/s.
+    pub vel_std: f64,
+    /// Initial position / velocity uncertainty (the filter starts from a given true state).
+    pub init_pos_std: f64,
+    pub init_vel_std: f64,
+    /// Flat, level ground: a contact point anchors at the height the first contact points had
+    /// (the floor), not at the drifting estimate. Leg odometry alone lets the height error
+    /// accumulate step by step (2-5 mm per step, measured in MuJoCo stepping); with flat
+    /// ground the height is observable. Off for uneven terrain.
+    pub flat_ground: bool,
+}
+
+impl Default for EstimatorParams {
+    fn default() -> Self {
+        EstimatorParams {
+            accel_psd: 0.5,
+            pos_std: 0.005,
+            vel_std: 0.05,
+            init_pos_std: 0.001,
+            init_vel_std: 0.01,
+            flat_ground: true,
+        }
+    }
+}
+
+/// How many inputs were rejected, per kind, since construction.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RejectCounts {
+    /// IMU quaternion non-finite or with |q| outside [0.9, 1.1].
+    pub quat: u64,
+    /// Gyro vector with a non-finite component.
+    pub gyro: u64,
+    /// Accelerometer vector with a non-finite component.
+    pub accel: u64,
+    /// Individual joint positions or velocities that were non-finite (each counted).
+    pub joints: u64,
+    /// `dt` non-finite, negative or above 0.1 s (prediction skipped; `dt == 0` skips it too,
+    /// without counting).
+    pub dt: u64,
+    /// Leg-kinematics measurements skipped because they were not finite.
+    pub kinematics: u64,
+    /// Updates whose output was non-finite and replaced by the last good estimate.
+    pub output: u64,
+    /// Foot-point measurements rejected by the innovation gate (a foot still landing, bouncing
+    /// or slipping; the point is re-anchored). Not counted in `total`: it is filtering, not bad
+    /// input.
+    pub gated: u64,
+}
+
+impl RejectCounts {
+    pub fn total(&self) -> u64 {
+        self.quat + self.gyro + self.accel + self.joints + self.dt + self.kinematics + self.output
+    }
+}
+
+/// Per-axis 2-state covariance `[[pp, pv], [pv, vv]]`, stored as `[pp, pv, vv]`.
+type Cov2 = [f64; 3];
+
+/// Contact-aided pelvis state estimator. See the module docs.
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    params: EstimatorParams,
+    tick: Box<Tick>,
+    pos: [f64; 3],
+    vel: [f64; 3],
+    cov: [Cov2; 3],
+    quat: [f64; 4],
+    omega: [f64; 3],
+    /// Hinge angles and rates, reduced-model order (`q[7..]`, `v[6..]`).
+    joint_q: [f64; 14],
+    joint_v: [f64; 14],
+    accel: [f64; 3],
+    /// World anchor of each contact point (foot, then toe/heel) while it is on the ground.
+    anchors: [[Option<[f64; 3]>; 2]; 2],
+    /// Floor height per contact point (toe, heel of left, right foot), from the first anchors.
+    ground_z: [Option<f64>; 4],
+    rejects: RejectCounts,
+    /// Rotation about world z that removes the IMU's heading at start (w, x, y, z).
+    heading_offset: [f64; 4],
+    q_out: [f64; NQ],
+    v_out: [f64; NV],
+}
+
+impl Estimator {
+    /// Starts from a known state with default noise parameters.
+    pub fn new(q0: &[f64; NQ], v0: &[f64; NV]) -> Estimator {
+        Estimator::with_params(q0, v0, EstimatorParams::default())
+    }
+
+    /// Starts from a known state. Non-finite entries of the initial state are replaced by the
+    /// home-like defaults (zero, identity quaternion) so the filter never starts from NaN.
+    pub fn with_params(q0: &[f64; NQ], v0: &[f64; NV], params: EstimatorParams) -> Estimator {
+        let fin = |x: f64| if x.is_finite() { x } else { 0.0 };
+        let mut quat = [fin(q0[3]), fin(q0[4]), fin(q0[5]), fin(q0[6])];
+        if !normalize_quat(&mut quat) {
+            quat = [1.0, 0.0, 0.0, 0.0];
+        }
+        let p0 = params.init_pos_std.powi(2);
+        let v0var = params.init_vel_std.powi(2);
+        let mut est = Estimator {
+            params,
+            tick: Box::new(Tick::new()),
+            pos: [fin(q0[0]), fin(q0[1]), fin(q0[2])],
+            vel: [fin(v0[0]), fin(v0[1]), fin(v0[2])],
+            cov: [[p0, 0.0, v0var]; 3],
+            quat,
+            omega: [fin(v0[3]), fin(v0[4]), fin(v0[5])],
+            joint_q: std::array::from_fn(|k| fin(q0[7 + k])),
+            joint_v: std::array::from_fn(|k| fin(v0[6 + k])),
+            accel: [0.0; 3],
+            anchors: [[None; 2]; 2],
+            ground_z: [None; 4],
+            rejects: RejectCounts::default(),
+            heading_offset: [1.0, 0.0, 0.0, 0.0],
+            q_out: [0.0; NQ],
+            v_out: [0.0; NV],
+        };
+        // Gravity-only specific force in the pelvis frame as the "last good" accelerometer value.
+        let r = quat_to_mat(est.quat);
+        est.accel = mat_t_vec(&r, [-GRAVITY[0], -GRAVITY[1], -GRAVITY[2]]);
+        est.write_output();
+        est
+    }
+
+    /// Starts from the first measurements of a robot at rest with both feet on flat ground:
+    /// the world frame has its origin on the floor below the pelvis, its x axis along the
+    /// robot's heading and z up; the pelvis height is the one that puts the lowest foot contact
+    /// point [`CONTACT_POINT_HEIGHT_M`] above the floor. Velocities start at zero (the gyro's
+    /// reading for the angular rate). Non-finite measurements fall back as in `update`.
+    pub fn from_first_sample(s: &Sensors, params: EstimatorParams) -> Estimator {
+        let mut est =
+            Estimator::with_params(&cassie_generated::cassie::KEYFRAME_Q, &[0.0; NV], params);
+        est.take_imu(s);
+        let yaw = quat_to_rpy(est.quat)[2];
+        est.heading_offset = [(-yaw / 2.0).cos(), 0.0, 0.0, (-yaw / 2.0).sin()];
+        est.quat = quat_mul(est.heading_offset, est.quat);
+        est.take_joints(s);
+        let mut q = [0.0; NQ];
+        q[3..7].copy_from_slice(&est.quat);
+        q[7..].copy_from_slice(&est.joint_q);
+        est.tick.evaluate(&q, &[0.0; NV]);
+        let lowest = (0..4)
+            .map(|p| est.point_rel(p)[2])
+            .filter(|z| z.is_finite())
+            .fold(f64::INFINITY, f64::min);
+        let z = if lowest.is_finite() {
+            CONTACT_POINT_HEIGHT_M - lowest
+        } else {
+            cassie_generated::cassie::KEYFRAME_Q[2]
+        };
+        est.pos = [0.0, 0.0, z];
+        est.vel = [0.0; 3];
+        est.joint_v = [0.0; 14];
+        est.write_output();
+        est
+    }
+
+    pub fn params(&self) -> &EstimatorParams {
+        &self.params
+    }
+
+    /// Inputs rejected so far.
+    pub fn rejects(&self) -> RejectCounts {
+        self.rejects
+    }
+
+    /// World anchors of the contact points on the ground (left foot toe, heel; right foot toe,
+    /// heel), `None` in swing or while that point is lifted.
+    pub fn anchors(&self) -> [[Option<[f64; 3]>; 2]; 2] {
+        self.anchors
+    }
+
+    /// Position standard deviation per world axis, m.
+    pub fn pos_std(&self) -> [f64; 3] {
+        self.cov.map(|c| c[0].max(0.0).sqrt())
+    }
+
+    /// The latest estimate (as returned by the last `update`).
+    pub fn state(&self) -> ([f64; NQ], [f64; NV]) {
+        (self.q_out, self.v_out)
+    }
+
+    /// One estimator step: take the sensors of this tick, `stance` = (left, right) foot in
+    /// contact as decided by the controller, `dt` since the previous update (s). Returns the
+    /// reduced-model `(q, v)`; always finite.
+    pub fn update(&mut self, s: &Sensors, stance: [bool; 2], dt: f64) -> ([f64; NQ], [f64; NV]) {
+        self.take_imu(s);
+        self.take_joints(s);
+
+        // Predict.
+        if dt.is_finite() && dt > 0.0 && dt <= 0.1 {
+            let a = self.world_accel();
+            let q = self.params.accel_psd.powi(2);
+            for (k, &ak) in a.iter().enumerate() {
+                self.pos[k] += self.vel[k] * dt + 0.5 * ak * dt * dt;
+                self.vel[k] += ak * dt;
+                let [pp, pv, vv] = self.cov[k];
+                // F = [[1, dt], [0, 1]]; Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]].
+                let npp = pp + 2.0 * dt * pv + dt * dt * vv + q * dt.powi(3) / 3.0;
+                let npv = pv + dt * vv + q * dt * dt / 2.0;
+                let nvv = vv + q * dt;
+                self.cov[k] = [npp, npv, nvv];
+            }
+        } else if dt != 0.0 {
+            // dt == 0 (first tick) is a plain "no prediction", anything else is bad input.
+            self.rejects.dt += 1;
+        }
+
+        // Leg kinematics relative to the pelvis (pelvis placed at the origin).
+        let mut q = [0.0; NQ];
+        let mut v = [0.0; NV];
+        q[3..7].copy_from_slice(&self.quat);
+        q[7..].copy_from_slice(&self.joint_q);
+        v[3..6].copy_from_slice(&self.omega);
+        v[6..].copy_from_slice(&self.joint_v);
+        self.tick.evaluate(&q, &v);
+        let rp = self.params.pos_std.powi(2);
+        let rv = self.params.vel_std.powi(2);
+        for (foot, &in_contact) in stance.iter().enumerate() {
+            if !in_contact {
+                self.anchors[foot] = [None; 2];
+                continue;
+            }
+            let rel = [self.point_rel(2 * foot), self.point_rel(2 * foot + 1)];
+            let vel = [
+                self.point_vel(2 * foot, &v),
+                self.point_vel(2 * foot + 1, &v),
+            ];
+            if !(rel.iter().chain(&vel).flatten().all(|x| x.is_finite())) {
+                self.rejects.kinematics += 1;
+                continue;
+            }
+            // Points on the ground: within LIFT_M of the foot's lowest point.
+            let z_min = rel[0][2].min(rel[1][2]);
+            let down = [rel[0][2] - z_min <= LIFT_M, rel[1][2] - z_min <= LIFT_M];
+            let n_down = down.iter().filter(|&&d| d).count() as f64;
+            for p in 0..2 {
+                if !down[p] {
+                    self.anchors[foot][p] = None;
+                    continue;
+                }
+                let r = rel[p];
+                let anchor = match self.anchors[foot][p] {
+                    Some(a) => a,
+                    None => {
+                        // Touchdown of this point: where the (predicted) estimate puts it, at the
+                        // floor's height when the ground is flat.
+                        let mut a = [self.pos[0] + r[0], self.pos[1] + r[1], self.pos[2] + r[2]];
+                        if self.params.flat_ground {
+                            a[2] = *self.ground_z[2 * foot + p].get_or_insert(a[2]);
+                        }
+                        self.anchors[foot][p] = Some(a);
+                        a
+                    }
+                };
+                // Two points of one flat foot carry the information of one foot point. A point
+                // whose measurement is implausible on any axis is not static: skip it and
+                // re-anchor it when it is.
+                let plausible = (0..3).all(|k| {
+                    self.innovation_ok(k, anchor[k] - r[k], -vel[p][k], rp * n_down, rv * n_down)
+                });
+                if !plausible {
+                    self.rejects.gated += 1;
+                    self.anchors[foot][p] = None;
+                    continue;
+                }
+                for k in 0..3 {
+                    self.kf_update(k, anchor[k] - r[k], -vel[p][k], rp * n_down, rv * n_down);
+                }
+            }
+        }
+        self.write_output();
+        (self.q_out, self.v_out)
+    }
+
+    /// Contact point `p` (CONTACT_POINTS order) relative to the pelvis origin, world axes.
+    fn point_rel(&self, p: usize) -> [f64; 3] {
+        std::array::from_fn(|k| self.tick.contact_pos[3 * p + k])
+    }
+
+    /// Velocity of contact point `p` with the pelvis linear velocity excluded:
+    /// `J[:, 3..] v[3..]` (the columns of the pelvis linear velocity are the identity).
+    fn point_vel(&self, p: usize, v: &[f64; NV]) -> [f64; 3] {
+        std::array::from_fn(|k| {
+            let row = 3 * p + k;
+            let jac = &self.tick.contact_jac[row * NV..(row + 1) * NV];
+            (3..NV).map(|c| jac[c] * v[c]).sum()
+        })
+    }
+
+    /// Whether `z = [p, v]` on axis `k` is consistent with the prediction: squared Mahalanobis
+    /// distance of the innovation below [`INNOVATION_GATE`].
+    fn innovation_ok(&self, k: usize, zp: f64, zv: f64, rp: f64, rv: f64) -> bool {
+        let [pp, pv, vv] = self.cov[k];
+        let (s11, s12, s22) = (pp + rp, pv, vv + rv);
+        let det = s11 * s22 - s12 * s12;
+        if !(det.is_finite() && det > 0.0) {
+            return false;
+        }
+        let (ep, ev) = (zp - self.pos[k], zv - self.vel[k]);
+        let d2 = (s22 * ep * ep - 2.0 * s12 * ep * ev + s11 * ev * ev) / det;
+        d2 <= INNOVATION_GATE
+    }
+
+    /// Measurement update of axis `k` with `z = [p, v]`, `H = I`, `R = diag(rp, rv)`.
+    fn kf_update(&mut self, k: usize, zp: f64, zv: f64, rp: f64, rv: f64) {
+        let [pp, pv, vv] = self.cov[k];
+        // S = P + R, K = P S^-1.
+        let (s11, s12, s22) = (pp + rp, pv, vv + rv);
+        let det = s11 * s22 - s12 * s12;
+        if !(det.is_finite() && det > 0.0) {
+            self.rejects.kinematics += 1;
+            return;
+        }
+        let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
+        let k11 = pp * i11 + pv * i12;
+        let k12 = pp * i12 + pv * i22;
+        let k21 = pv * i11 + vv * i12;
+        let k22 = pv * i12 + vv * i22;
+        let (ep, ev) = (zp - self.pos[k], zv - self.vel[k]);
+        self.pos[k] += k11 * ep + k12 * ev;
+        self.vel[k] += k21 * ep + k22 * ev;
+        // P+ = (I - K) P, symmetrised.
+        let npp = (1.0 - k11) * pp - k12 * pv;
+        let npv_a = (1.0 - k11) * pv - k12 * vv;
+        let npv_b = -k21 * pp + (1.0 - k22) * pv;
+        let nvv = -k21 * pv + (1.0 - k22) * vv;
+        self.cov[k] = [npp.max(0.0), 0.5 * (npv_a + npv_b), nvv.max(0.0)];
+    }
+
+    fn take_imu(&mut self, s: &Sensors) {
+        let mut quat = s.imu_quat;
+        if quat.iter().all(|x| x.is_finite())
+            && {
+                let n = quat.iter().map(|x| x * x).sum::<f64>().sqrt();
+                (0.9..=1.1).contains(&n)
+            }
+            && normalize_quat(&mut quat)
+        {
+            self.quat = quat_mul(self.heading_offset, quat);
+        } else {
+            self.rejects.quat += 1;
+        }
+        if s.gyro.iter().all(|x| x.is_finite()) {
+            self.omega = s.gyro;
+        } else {
+            self.rejects.gyro += 1;
+        }
+        if s.accel.iter().all(|x| x.is_finite()) {
+            self.accel = s.accel;
+        } else {
+            self.rejects.accel += 1;
+        }
+    }
+
+    fn take_joints(&mut self, s: &Sensors) {
+        // Reduced joint k of a leg: 0 hip-roll, 1 hip-yaw, 2 hip-pitch, 3 knee (motors 0..4),
+        // 4 shin, 5 tarsus (joint encoders 0, 1), 6 foot (motor 4, else foot-joint encoder).
+        for leg in 0..2 {
+            let (m, e, j) = (5 * leg, 3 * leg, 7 * leg);
+            let sources: [(f64, f64, f64, f64); 7] = [
+                (s.motor_pos[m], s.motor_vel[m], f64::NAN, f64::NAN),
+                (s.motor_pos[m + 1], s.motor_vel[m + 1], f64::NAN, f64::NAN),
+                (s.motor_pos[m + 2], s.motor_vel[m + 2], f64::NAN, f64::NAN),
+                (s.motor_pos[m + 3], s.motor_vel[m + 3], f64::NAN, f64::NAN),
+                (s.joint_pos[e], s.joint_vel[e], f64::NAN, f64::NAN),
+                (s.joint_pos[e + 1], s.joint_vel[e + 1], f64::NAN, f64::NAN),
+                (
+                    s.motor_pos[m + 4],
+                    s.motor_vel[m + 4],
+                    s.joint_pos[e + 2],
+                    s.joint_vel[e + 2],
+                ),
+            ];
+            for (k, (pos, vel, pos_fallback, vel_fallback)) in sources.into_iter().enumerate() {
+                if pos.is_finite() {
+                    self.joint_q[j + k] = pos;
+                } else if pos_fallback.is_finite() {
+                    self.joint_q[j + k] = pos_fallback;
+                    self.rejects.joints += 1;
+                } else {
+                    self.rejects.joints += 1;
+                }
+                if vel.is_finite() {
+                    self.joint_v[j + k] = vel;
+                } else if vel_fallback.is_finite() {
+                    self.joint_v[j + k] = vel_fallback;
+                    self.rejects.joints += 1;
+                } else {
+                    self.rejects.joints += 1;
+                }
+            }
+        }
+    }
+
+    /// Acceleration of the pelvis origin, world: `R a_imu + g - w x (w x r)` (world axes), the
+    /// angular-acceleration lever-arm term neglected (see [`EstimatorParams::accel_psd`]).
+    fn world_accel(&self) -> [f64; 3] {
+        let r = quat_to_mat(self.quat);
+        let a_body = self.accel;
+        let w = self.omega;
+        let off = IMU_OFFSET_IN_PELVIS;
+        let wxr = cross(w, off);
+        let centripetal = cross(w, wxr); // pelvis frame
+        let a_origin_body = [
+            a_body[0] - centripetal[0],
+            a_body[1] - centripetal[1],
+            a_body[2] - centripetal[2],
+        ];
+        let aw = mat_vec(&r, a_origin_body);
+        [aw[0] + GRAVITY[0], aw[1] + GRAVITY[1], aw[2] + GRAVITY[2]]
+    }
+
+    fn write_output(&mut self) {
+        let mut q = [0.0; NQ];
+        let mut v = [0.0; NV];
+        q[..3].copy_from_slice(&self.pos);
+        q[3..7].copy_from_slice(&self.quat);
+        q[7..].copy_from_slice(&self.joint_q);
+        v[..3].copy_from_slice(&self.vel);
+        v[3..6].copy_from_slice(&self.omega);
+        v[6..].copy_from_slice(&self.joint_v);
+        let cov_ok = self.cov.iter().flatten().all(|x| x.is_finite());
+        if q.iter().chain(&v).all(|x| x.is_finite()) && cov_ok {
+            self.q_out = q;
+            self.v_out = v;
+        } else {
+            // Restore the filter to the last good output (never propagate NaN).
+            self.rejects.output += 1;
+            self.pos.copy_from_slice(&self.q_out[..3]);
+            self.vel.copy_from_slice(&self.v_out[..3]);
+            let p0 = self.params.init_pos_std.powi(2).max(1e-8);
+            let v0 = self.params.init_vel_std.powi(2).max(1e-6);
+            if !cov_ok {
+                self.cov = [[p0, 0.0, v0]; 3];
+            }
+            self.quat.copy_from_slice(&self.q_out[3..7]);
+            self.omega.copy_from_slice(&self.v_out[3..6]);
+            self.joint_q.copy_from_slice(&self.q_out[7..]);
+            self.joint_v.copy_from_slice(&self.v_out[6..]);
+            if !self.quat.iter().all(|x| x.is_finite()) || !normalize_quat(&mut self.quat) {
+                self.quat = [1.0, 0.0, 0.0, 0.0];
+            }
+        }
+    }
+}
+
+/// Normalises in place; false (unchanged) when the norm is zero or not finite.
+fn normalize_quat(q: &mut [f64; 4]) -> bool {
+    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    if !(n.is_finite() && n > 1e-12) {
+        return false;
+    }
+    for x in q.iter_mut() {
+        *x /= n;
+    }
+    true
+}
+
+/// Hamilton product `a b` of quaternions (w, x, y, z): the rotation `b` then `a`.
+pub fn quat_mul(a: [f64; 4], b: [f64; 4]) -> [f64; 4] {
+    [
+        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+    ]
+}
+
+/// Rotation matrix (row-major) of a unit quaternion (w, x, y, z).
+pub fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
+    let [w, x, y, z] = q;
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+/// Roll, pitch, yaw (ZYX Euler: R = Rz(yaw) Ry(pitch) Rx(roll)) of a unit quaternion.
+pub fn quat_to_rpy(q: [f64; 4]) -> [f64; 3] {
+    let [w, x, y, z] = q;
+    let roll = (2.0 * (w * x + y * z)).atan2(1.0 - 2.0 * (x * x + y * y));
+    let pitch = (2.0 * (w * y - z * x)).clamp(-1.0, 1.0).asin();
+    let yaw = (2.0 * (w * z + x * y)).atan2(1.0 - 2.0 * (y * y + z * z));
+    [roll, pitch, yaw]
+}
+
+/// `[x, y, z, roll, pitch, yaw]` of a reduced-model configuration's pelvis.
+pub fn pelvis_pose(q: &[f64; NQ]) -> [f64; 6] {
+    let [r, p, y] = quat_to_rpy([q[3], q[4], q[5], q[6]]);
+    [q[0], q[1], q[2], r, p, y]
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+fn mat_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+    ]
+}
+
+fn mat_t_vec(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0] * v[0] + m[3] * v[1] + m[6] * v[2],
+        m[1] * v[0] + m[4] * v[1] + m[7] * v[2],
+        m[2] * v[0] + m[5] * v[1] + m[8] * v[2],
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rpy_of_known_rotations() {
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let [r, p, y] = quat_to_rpy([h, 0.0, 0.0, h]);
+        assert!(
+            r.abs() < 1e-12 && p.abs() < 1e-12 && (y - std::f64::consts::FRAC_PI_2).abs() < 1e-12
+        );
+        let [r, _, _] = quat_to_rpy([h, h, 0.0, 0.0]);
+        assert!((r - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        let m = quat_to_mat([h, 0.0, 0.0, h]);
+        let v = mat_vec(&m, [1.0, 0.0, 0.0]);
+        assert!((v[1] - 1.0).abs() < 1e-12);
+    }
+
+    /// The first-sample start removes the IMU's heading: a robot yawed by 0.7 rad starts with
+    /// zero yaw and keeps its roll/pitch; later samples are rotated by the same offset.
+    #[test]
+    fn first_sample_zeroes_the_heading() {
+        let yaw: f64 = 0.7;
+        let roll: f64 = 0.05;
+        let qz = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+        let qx = [(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0];
+        let mut s = Sensors {
+            imu_quat: quat_mul(qz, qx),
+            accel: [0.0, 0.0, 9.81],
+            ..Sensors::default()
+        };
+        let k = cassie_generated::cassie::KEYFRAME_Q;
+        for leg in 0..2 {
+            for j in 0..4 {
+                s.motor_pos[5 * leg + j] = k[7 + 7 * leg + j];
+            }
+            s.joint_pos[3 * leg] = k[7 + 7 * leg + 4];
+            s.joint_pos[3 * leg + 1] = k[7 + 7 * leg + 5];
+            s.motor_pos[5 * leg + 4] = k[7 + 7 * leg + 6];
+        }
+        let mut est = Estimator::from_first_sample(&s, EstimatorParams::default());
+        let (q, _) = est.state();
+        let rpy = quat_to_rpy([q[3], q[4], q[5], q[6]]);
+        assert!(rpy[2].abs() < 1e-12, "yaw {}", rpy[2]);
+        assert!((rpy[0] - roll).abs() < 1e-12);
+        assert_eq!((q[0], q[1]), (0.0, 0.0));
+        // At the keyframe's joint angles the pelvis starts at the keyframe's height (the
+        // contact points on the floor) but for the roll, which lowers one foot by
+        // 0.05 rad x 0.135 m: 7 mm; 1 cm bounds it.
+        assert!((q[2] - k[2]).abs() < 0.01, "pelvis z {} vs {}", q[2], k[2]);
+        let (q, _) = est.update(&s, [true, true], 0.001);
+        assert!(quat_to_rpy([q[3], q[4], q[5], q[6]])[2].abs() < 1e-12);
+    }
+
+    #[test]
+    fn non_finite_initial_state_is_sanitised() {
+        let mut q = [0.0; NQ];
+        q[3] = f64::NAN;
+        let est = Estimator::new(&q, &[f64::INFINITY; NV]);
+        let (q, v) = est.state();
+        assert!(q.iter().chain(&v).all(|x| x.is_finite()));
+        assert_eq!(&q[3..7], &[1.0, 0.0, 0.0, 0.0]);
+    }
+}

@@ -1,0 +1,55 @@
+//! Facts about Cassie the controller relies on: motor order, gears, limits, where the IMU sits.
+//! The simulator checks the MuJoCo model it loads against these (`cassie-sim`).
+
+/// Number of motors: per leg hip roll, hip yaw, hip pitch, knee, foot; left leg first. The order
+/// of every `[f64; NU]` torque and motor array, and of `cassie_user_in_t::torque`.
+pub const NU: usize = cassie_abi::NUM_MOTORS;
+
+/// Motor (actuator) names in the model's order.
+pub const MOTOR_NAMES: [&str; NU] = [
+    "left-hip-roll",
+    "left-hip-yaw",
+    "left-hip-pitch",
+    "left-knee",
+    "left-foot",
+    "right-hip-roll",
+    "right-hip-yaw",
+    "right-hip-pitch",
+    "right-knee",
+    "right-foot",
+];
+
+/// Output-side torque the motors can give, N m: `ctrlrange x gear` of the model (4.5 x 25,
+/// 12.2 x 16, 0.9 x 50). The drives report a higher `torqueLimit` (140.63, 216.16, 45.14 N m);
+/// the supervisor clamps to the smaller of the two.
+pub const TORQUE_LIMITS: [f64; NU] = [
+    112.5, 112.5, 195.2, 195.2, 45.0, 112.5, 112.5, 195.2, 195.2, 45.0,
+];
+
+/// Motor-to-joint gear ratios, motor order (the drives' `gearRatio`).
+pub const GEAR_RATIOS: [f64; NU] = [25.0, 25.0, 16.0, 16.0, 50.0, 25.0, 25.0, 16.0, 16.0, 50.0];
+
+/// Index of each motor's joint in the reduced velocity `v` (6 + index in `JOINT_NAMES`).
+pub const ACTUATED_DOFS: [usize; NU] = [6, 7, 8, 9, 12, 13, 14, 15, 16, 19];
+
+/// Joints measured by the joint (output) encoders, per leg: shin, tarsus, foot joint.
+pub const JOINT_ENCODER_NAMES: [&str; 6] = [
+    "left-shin",
+    "left-tarsus",
+    "left-foot",
+    "right-shin",
+    "right-tarsus",
+    "right-foot",
+];
+
+/// Index of each joint encoder's joint in the reduced velocity `v`.
+pub const JOINT_ENCODER_DOFS: [usize; 6] = [10, 11, 12, 17, 18, 19];
+
+/// IMU position in the pelvis frame, metres (the IMU frame is the pelvis frame: no rotation).
+pub const IMU_OFFSET_IN_PELVIS: [f64; 3] = [0.03155, 0.0, -0.07996];
+
+/// Height of the foot contact points above the ground when the foot is down, metres. The toe and
+/// heel points lie on the underside of the foot's collision capsule (1.94 cm from its axis, whose
+/// radius is 2 cm), so they touch the floor; measured at the `home` keyframe: 0.1 mm. The
+/// estimator puts the floor this far below the lowest contact point at start.
+pub const CONTACT_POINT_HEIGHT_M: f64 = 0.0;

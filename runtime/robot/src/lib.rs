@@ -1,0 +1,409 @@
+//! The controller as a process on Cassie's UDP protocol: `cassie-control <scenario.toml>
+//! --robot ADDR`. It runs a scenario against whatever answers at the robot address (the
+//! simulator server, Agility's simulator, or Cassie's target PC) and writes the same
+//! `summary.json`, `log.csv`, `timing.csv` and plots as an in-process run, judged on the
+//! controller's own state (a robot has no ground truth).
+//!
+//! - Lockstep (default): it sends the first packet (zero torque) and answers every robot packet
+//!   at once through the control core's [`LockstepEndpoint`], the code the in-process simulation
+//!   uses, so a lockstep run over loopback and the same run in process log the same bytes.
+//! - Real time (`realtime`): its own 1 kHz cadence on the monotonic clock, each tick on the
+//!   newest robot packet received, the MPC adopted whenever its answer arrives.
+//!
+//! It stops at the scenario's end, when the robot has been silent for the link timeout, or on
+//! `stop` (Ctrl-C), and then sends zero-torque packets before it returns. This crate links no
+//! simulator (a test checks the binary's shared libraries).
+
+pub mod cli;
+
+use cassie_abi::{CONTROLLER_PACKET_LEN, HeaderTracker, ROBOT_PACKET_LEN, decode_robot_packet};
+use cassie_control::endpoint::command_packet;
+use cassie_control::{
+    Controller, LockstepEndpoint, MpcSchedule, StateSource, Telemetry, TickInput, Tracks,
+};
+use cassie_scenario::Scenario;
+use cassie_scenario::log::Recorder;
+use cassie_scenario::report::{Outputs, ReportError, write_outputs};
+use cassie_scenario::summary::{
+    Event, EventKind, Latency, LinkSummary, RunResult, Summary, summarize,
+};
+use std::net::{SocketAddr, UdpSocket};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+/// Cassie's target PC (FACTS.md).
+pub const ROBOT_ADDR: &str = "10.10.10.3:25000";
+/// Where a controller listens (FACTS.md: the controller PC uses port 25001).
+pub const DEFAULT_BIND: &str = "0.0.0.0:25001";
+/// Zero-torque packets sent before exiting.
+pub const GOODBYE_PACKETS: usize = 20;
+
+/// How to run.
+#[derive(Debug, Clone)]
+pub struct ControlOptions {
+    pub robot: SocketAddr,
+    pub bind: SocketAddr,
+    pub realtime: bool,
+    /// The run ends when no robot packet arrived for this long.
+    pub link_timeout: Duration,
+    /// Write the PNG plots too.
+    pub plots: bool,
+    pub out: PathBuf,
+}
+
+/// Why a run could not be made.
+#[derive(Debug, thiserror::Error, miette::Diagnostic)]
+pub enum ControlError {
+    #[error(
+        "{0}: `state = \"ground_truth\"` needs a simulator's true state; over UDP the \
+         controller has only the robot's packets (use state = \"estimated\")"
+    )]
+    GroundTruthOverUdp(String),
+    #[error("cannot bind {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("socket: {0}")]
+    Io(#[from] std::io::Error),
+    #[error(transparent)]
+    #[diagnostic(transparent)]
+    Scenario(#[from] cassie_scenario::ScenarioError),
+    #[error("controller: {0}")]
+    Controller(String),
+    #[error(transparent)]
+    Report(#[from] ReportError),
+}
+
+/// What a run did.
+#[derive(Debug)]
+pub struct ControlReport {
+    pub result: RunResult,
+    pub summary: Summary,
+    pub outputs: Outputs,
+}
+
+/// Runs `sc` against the robot at `opts.robot`.
+pub fn run(
+    sc: &Scenario,
+    opts: &ControlOptions,
+    stop: &AtomicBool,
+    progress: impl FnMut(f64),
+) -> Result<ControlReport, ControlError> {
+    if sc.mujoco.state == StateSource::GroundTruth {
+        return Err(ControlError::GroundTruthOverUdp(sc.file.clone()));
+    }
+    let schedule = if opts.realtime {
+        MpcSchedule::Realtime
+    } else {
+        MpcSchedule::default()
+    };
+    let controller = Controller::new(sc.controller_config(schedule)).map_err(|e| match e {
+        cassie_control::ControllerError::Planner(p) => {
+            ControlError::Scenario(sc.locate_planner_error(p))
+        }
+        other => ControlError::Controller(other.to_string()),
+    })?;
+    let socket = UdpSocket::bind(opts.bind).map_err(|source| ControlError::Bind {
+        addr: opts.bind,
+        source,
+    })?;
+    socket.connect(opts.robot)?;
+    let dt = cassie_control::controller::CONTROL_DT_S;
+    let n_ticks = (sc.duration_s / dt).round() as usize;
+    let mut link = Link::new(n_ticks);
+    // The loop only copies each tick's fixed-size record into this (preallocated); the log is
+    // built after the run.
+    let mut ticks: Vec<Telemetry> = Vec::with_capacity(n_ticks);
+    let end = if opts.realtime {
+        realtime(
+            sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
+        )?
+    } else {
+        lockstep(
+            sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
+        )?
+    };
+    let mut rec = Recorder::new(sc, n_ticks, false);
+    for t in &ticks {
+        rec.push_telemetry(t, None);
+    }
+    // Leave the robot with zero torque.
+    let mut h = HeaderTracker::new();
+    for _ in 0..GOODBYE_PACKETS {
+        let _ = socket.send(&command_packet(h.next_unsolicited(), &[0.0; 10]));
+    }
+    if end == "link_lost" {
+        let t_s = rec.records().last().map_or(0.0, |r| r.t_s);
+        rec.event(Event {
+            t_s,
+            kind: EventKind::LinkLost,
+        });
+    }
+    let result = rec.finish(None);
+    let per_tick = cassie_scenario::report::solve_time_stats(&result.log);
+    let mut summary = summarize(&result, sc.duration_s, !sc.obstacles.is_empty(), per_tick);
+    summary.state_source = "estimated";
+    summary.link = Some(link.summary(opts, end));
+    let outputs = write_outputs(&opts.out, &result, &summary, opts.plots)?;
+    Ok(ControlReport {
+        result,
+        summary,
+        outputs,
+    })
+}
+
+/// Link statistics, preallocated for the run.
+struct Link {
+    received: u64,
+    rejected: u64,
+    missed: u64,
+    max_delay: u8,
+    tick_latency_us: Vec<f64>,
+    round_trip_us: Vec<f64>,
+    lateness_us: Vec<f64>,
+}
+
+impl Link {
+    fn new(n_ticks: usize) -> Self {
+        Link {
+            received: 0,
+            rejected: 0,
+            missed: 0,
+            max_delay: 0,
+            tick_latency_us: Vec::with_capacity(n_ticks + 1),
+            round_trip_us: Vec::with_capacity(2 * n_ticks + 2),
+            lateness_us: Vec::with_capacity(n_ticks + 1),
+        }
+    }
+
+    fn header(&mut self, info: Option<cassie_abi::HeaderInfo>) {
+        match info {
+            Some(i) => {
+                self.missed += u64::from(i.missed());
+                if !i.first {
+                    self.max_delay = self.max_delay.max(i.delay);
+                }
+            }
+            None => self.rejected += 1,
+        }
+    }
+
+    fn summary(&self, opts: &ControlOptions, end: &'static str) -> LinkSummary {
+        LinkSummary {
+            mode: if opts.realtime {
+                "realtime"
+            } else {
+                "lockstep"
+            },
+            robot: opts.robot.to_string(),
+            packets_received: self.received,
+            packets_rejected: self.rejected,
+            packets_missed: self.missed,
+            max_header_delay: self.max_delay,
+            tick_latency: Latency::of(self.tick_latency_us.iter().copied(), 1000.0),
+            round_trip: Latency::of(self.round_trip_us.iter().copied(), 1000.0),
+            tick_lateness: opts
+                .realtime
+                .then(|| Latency::of(self.lateness_us.iter().copied(), 1000.0)),
+            end,
+        }
+    }
+}
+
+fn push_sample(v: &mut Vec<f64>, x: f64) {
+    // Preallocated for the run; never grows in the loop.
+    if v.len() < v.capacity() {
+        v.push(x);
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn lockstep(
+    sc: &Scenario,
+    controller: Controller,
+    socket: &UdpSocket,
+    opts: &ControlOptions,
+    stop: &AtomicBool,
+    log: &mut Vec<Telemetry>,
+    link: &mut Link,
+    mut progress: impl FnMut(f64),
+) -> Result<&'static str, ControlError> {
+    let n_ticks = log.capacity();
+    let mut endpoint = LockstepEndpoint::new(controller);
+    let command = sc.control_command();
+    let mut tracks = Tracks::default();
+    socket.set_read_timeout(Some(Duration::from_millis(20)))?;
+    let mut buf = [0u8; 2048];
+    socket.send(&endpoint.hello())?;
+    let mut sent = Instant::now();
+    let mut last_rx = Instant::now();
+    let mut ticks = 0usize;
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok("stopped");
+        }
+        let n = match socket.recv(&mut buf) {
+            Ok(n) => n,
+            Err(e) if is_timeout(&e) || e.kind() == std::io::ErrorKind::ConnectionRefused => {
+                if last_rx.elapsed() > opts.link_timeout {
+                    return Ok("link_lost");
+                }
+                // Before the robot answers, keep knocking (the simulator starts on a packet).
+                if link.received == 0 {
+                    socket.send(&endpoint.hello())?;
+                }
+                continue;
+            }
+            Err(e) => return Err(e.into()),
+        };
+        let received = Instant::now();
+        last_rx = received;
+        link.received += 1;
+        push_sample(
+            &mut link.round_trip_us,
+            received.duration_since(sent).as_secs_f64() * 1e6,
+        );
+        if let Some(t) = endpoint.next_tick_time() {
+            sc.tracks_at(t, &mut tracks);
+        }
+        let answer = endpoint.answer(&buf[..n], &tracks, &command, None);
+        socket.send(&answer.bytes)?;
+        sent = Instant::now();
+        link.header(answer.header);
+        if let Some(t) = answer.telemetry {
+            push_sample(
+                &mut link.tick_latency_us,
+                sent.duration_since(received).as_secs_f64() * 1e6,
+            );
+            log.push(t);
+            ticks += 1;
+            if ticks.is_multiple_of(500) {
+                progress(ticks as f64 / n_ticks as f64);
+            }
+            // The robot's next packet is answered too (it belongs to this tick), then done.
+            if ticks >= n_ticks {
+                if let Ok(n) = socket.recv(&mut buf) {
+                    let a = endpoint.answer(&buf[..n], &tracks, &command, None);
+                    let _ = socket.send(&a.bytes);
+                }
+                progress(1.0);
+                return Ok("duration");
+            }
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn realtime(
+    sc: &Scenario,
+    mut controller: Controller,
+    socket: &UdpSocket,
+    opts: &ControlOptions,
+    stop: &AtomicBool,
+    log: &mut Vec<Telemetry>,
+    link: &mut Link,
+    mut progress: impl FnMut(f64),
+) -> Result<&'static str, ControlError> {
+    let n_ticks = log.capacity();
+    let command = sc.control_command();
+    let mut tracks = Tracks::default();
+    let mut header = HeaderTracker::new();
+    socket.set_nonblocking(true)?;
+    let mut buf = [0u8; 2048];
+    let mut robot_packet: Option<(cassie_abi::CassieOut, Instant)> = None;
+    let period = Duration::from_secs_f64(cassie_control::controller::CONTROL_DT_S);
+    let start = Instant::now();
+    let mut t0: Option<Instant> = None;
+    let mut next = Instant::now();
+    let mut ticks = 0usize;
+    let mut last_rx = Instant::now();
+    let mut torque = [0.0; 10];
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return Ok("stopped");
+        }
+        // The newest robot packet since the last tick.
+        loop {
+            match socket.recv(&mut buf) {
+                Ok(n) => {
+                    link.received += 1;
+                    match decode_robot_packet(&buf[..n]) {
+                        Ok((h, out)) => {
+                            link.header(Some(header.observe(h)));
+                            robot_packet = Some((out, Instant::now()));
+                            last_rx = Instant::now();
+                        }
+                        Err(_) => link.header(None),
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
+                Err(e) => return Err(e.into()),
+            }
+        }
+        let now = Instant::now();
+        if last_rx.elapsed() > opts.link_timeout
+            && (t0.is_some() || start.elapsed() > opts.link_timeout)
+        {
+            return Ok("link_lost");
+        }
+        match (&robot_packet, t0) {
+            (Some((out, received)), _) => {
+                let origin = *t0.get_or_insert(now);
+                push_sample(
+                    &mut link.lateness_us,
+                    now.saturating_duration_since(next).as_secs_f64() * 1e6,
+                );
+                // Controller time: the monotonic clock since the first tick.
+                let t_s = now.duration_since(origin).as_secs_f64();
+                sc.tracks_at(t_s, &mut tracks);
+                let o = controller.tick(&TickInput {
+                    t_s,
+                    robot: out,
+                    tracks: &tracks,
+                    command: &command,
+                    ground_truth: None,
+                });
+                torque = o.torque;
+                socket.send(&command_packet(header.next_unsolicited(), &torque))?;
+                push_sample(
+                    &mut link.tick_latency_us,
+                    received.elapsed().as_secs_f64() * 1e6,
+                );
+                log.push(o.telemetry);
+                ticks += 1;
+                if ticks.is_multiple_of(500) {
+                    progress(ticks as f64 / n_ticks as f64);
+                }
+                if ticks >= n_ticks {
+                    progress(1.0);
+                    return Ok("duration");
+                }
+            }
+            (None, _) => {
+                // The robot starts on our first packet: knock until it answers.
+                socket.send(&command_packet(header.next_unsolicited(), &torque))?;
+            }
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > 10 * period {
+            // A stall: restart the cadence rather than run a burst of ticks.
+            next = now;
+        }
+    }
+}
+
+fn is_timeout(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    )
+}
+
+/// Packet sizes for `--help` texts.
+pub const PACKET_SIZES: (usize, usize) = (ROBOT_PACKET_LEN, CONTROLLER_PACKET_LEN);

@@ -1,0 +1,16 @@
+//! Scenario files and what a run makes of them.
+//!
+//! A scenario (`specs/scenarios/**.toml`) says what to run: duration, backend, command,
+//! obstacles, overrides, the simulated robot. [`scenario`] parses and validates it (located
+//! errors) and derives the controller's configuration, command and obstacle tracks; [`log`],
+//! [`summary`] and [`report`] hold what a run produced and write it (`log.csv`, `plant.csv`,
+//! `timing.csv`, `summary.json`, plots). The same files come out of a simulation and of a
+//! controller run against a robot over UDP. [`sweep`] names the variants of a robustness sweep.
+
+pub mod log;
+pub mod report;
+pub mod scenario;
+pub mod summary;
+pub mod sweep;
+
+pub use scenario::{Backend, RobotIo, Scenario, ScenarioError};

@@ -1,0 +1,454 @@
+//! Run outcome classification and `summary.json`.
+//!
+//! Outcomes follow the paper's Table I: F1 collision, F2 balance lost (in the reduced model: the
+//! commanded CoP left the physical support region while standing), S1 avoided in stance,
+//! S2 avoided by stepping; `OK_no_obstacle` for runs without obstacles.
+
+use crate::log::{Mode, RunLog};
+use crate::report::{SolveStats, percentile_nearest_rank};
+pub use cassie_control::planner::{SolveRecord, Switch};
+use serde::{Serialize, Serializer};
+
+fn mode_name<S: Serializer>(m: &Mode, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(m.as_str())
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EventKind {
+    Collision {
+        obstacle: usize,
+    },
+    SupportLeft {
+        cop: [f64; 2],
+        centre: [f64; 2],
+    },
+    NonFinite,
+    /// Whole-body backend: the robot fell (pelvis too low, or a non-foot body hit the floor).
+    Fall {
+        what: &'static str,
+    },
+    /// Over UDP: the robot (or simulator) stopped answering.
+    LinkLost,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Event {
+    pub t_s: f64,
+    pub kind: EventKind,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub log: RunLog,
+    pub events: Vec<Event>,
+    pub switches: Vec<Switch>,
+    pub solves: Vec<SolveRecord>,
+    pub steps_taken: usize,
+    /// Backend `mujoco`: how the swing feet came down (None on the reduced model, whose feet
+    /// land when and where placed).
+    pub touchdowns: Option<TouchdownCounts>,
+    /// Backend `mujoco` with a snapshot requested: the image written, or why not.
+    pub robot_image: Option<Result<std::path::PathBuf, String>>,
+}
+
+/// Touchdowns on the full robot, by when the swing foot was detected on the ground relative to
+/// the end of the step period: before it (then double support until the step ends), after it
+/// (single support extended), or not within the allowed delay (the step ended anyway).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct TouchdownCounts {
+    pub early: usize,
+    pub late: usize,
+    pub undetected: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Outcome {
+    #[serde(rename = "F1_collision")]
+    F1Collision,
+    #[serde(rename = "F2_balance_lost")]
+    F2BalanceLost,
+    #[serde(rename = "S1_stance_avoid")]
+    S1StanceAvoid,
+    #[serde(rename = "S2_step_avoid")]
+    S2StepAvoid,
+    #[serde(rename = "OK_no_obstacle")]
+    OkNoObstacle,
+    /// A run over UDP whose robot stopped answering before the end.
+    #[serde(rename = "incomplete_link_lost")]
+    Incomplete,
+}
+
+impl Outcome {
+    /// Table I code (`F1`, `F2`, `S1`, `S2`, `OK`).
+    pub fn code(self) -> &'static str {
+        match self {
+            Outcome::F1Collision => "F1",
+            Outcome::F2BalanceLost => "F2",
+            Outcome::S1StanceAvoid => "S1",
+            Outcome::S2StepAvoid => "S2",
+            Outcome::OkNoObstacle => "OK",
+            Outcome::Incomplete => "LL",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchOut {
+    pub t_s: f64,
+    #[serde(serialize_with = "mode_name")]
+    pub from: Mode,
+    #[serde(serialize_with = "mode_name")]
+    pub to: Mode,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VelocityTracking {
+    /// Averaging window at the end of the run, seconds.
+    pub window_s: f64,
+    pub mean_velocity_mps: [f64; 2],
+    pub mean_command_mps: [f64; 2],
+    /// |mean velocity - mean command| per axis.
+    pub mean_error_mps: [f64; 2],
+    /// RMS of (velocity - command) over the whole run, per axis.
+    pub rms_error_mps: [f64; 2],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SolveSummary {
+    pub count: usize,
+    pub failures: usize,
+    pub median_us: f64,
+    pub p95_us: f64,
+    pub max_us: f64,
+    pub median_iterations: f64,
+    /// Solves the generated active-set solver handed to its interior-point fallback.
+    pub fallbacks: usize,
+    /// Per MPC tick (monitor + stepping MPC), as measured in the loop.
+    pub per_tick: SolveStats,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    pub scenario: String,
+    pub outcome: Outcome,
+    /// What the outcome, clearance and velocities are judged on: `plant` (a simulated robot's
+    /// true state) or `controller` (the controller's own state, all a robot run has).
+    pub judged_on: &'static str,
+    /// The state the controller used: `estimated` (all a robot has) or `ground_truth` (a
+    /// simulator's diagnosis).
+    pub state_source: &'static str,
+    /// The simulated robot's interface (`ideal` or `cassie`; MuJoCo runs).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot_io: Option<&'static str>,
+    pub duration_s: f64,
+    /// Simulated time actually run (shorter than `duration_s` after a fall).
+    pub simulated_s: f64,
+    pub min_clearance_m: Option<f64>,
+    pub min_clearance_t_s: Option<f64>,
+    pub mode_switches: Vec<SwitchOut>,
+    pub steps_taken: usize,
+    pub max_rho_input: f64,
+    pub theta_ub: f64,
+    pub theta_lb: f64,
+    pub first_collision_t_s: Option<f64>,
+    pub balance_lost_t_s: Option<f64>,
+    pub velocity_tracking: VelocityTracking,
+    pub final_com_m: [f64; 2],
+    pub solve: SolveSummary,
+    /// Backend `mujoco` only: whole-body tracking, estimation and OSC timing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub whole_body: Option<WholeBodySummary>,
+    /// A controller run over UDP: the link and the loop's timing.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkSummary>,
+}
+
+/// A controller run over Cassie's UDP protocol.
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkSummary {
+    /// `lockstep` (every robot packet answered) or `realtime` (the controller's own 1 kHz).
+    pub mode: &'static str,
+    /// The robot's (or simulator's) address.
+    pub robot: String,
+    pub packets_received: u64,
+    /// Datagrams that were not valid robot packets.
+    pub packets_rejected: u64,
+    /// Robot packets missed, from the headers' sequence numbers.
+    pub packets_missed: u64,
+    pub max_header_delay: u8,
+    /// Packet received -> reply sent, on control ticks, microseconds.
+    pub tick_latency: Latency,
+    /// Reply sent -> next robot packet received (lockstep: the robot's cycle), microseconds.
+    pub round_trip: Latency,
+    /// Real time: tick start against its 1 kHz deadline, microseconds late.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tick_lateness: Option<Latency>,
+    /// `duration`, `link_lost` (no packet for the timeout) or `stopped` (Ctrl-C).
+    pub end: &'static str,
+}
+
+/// Whole-body run statistics, over the records after `settle_s` (the start transient: the
+/// pelvis height ramp and the first second of balance) unless stated.
+#[derive(Debug, Clone, Serialize)]
+pub struct WholeBodySummary {
+    pub settle_s: f64,
+    /// Max and RMS of |pelvis z - reference|, metres.
+    pub pelvis_height_max_error_m: f64,
+    pub pelvis_height_rms_error_m: f64,
+    /// RMS of CoM - reference per axis (x, y), metres.
+    pub com_rms_error_m: [f64; 2],
+    pub com_max_error_m: [f64; 2],
+    /// Estimated minus true pelvis position (x, y, z): RMS and max over the whole run, metres.
+    pub estimator_pos_rms_error_m: [f64; 3],
+    pub estimator_pos_max_error_m: [f64; 3],
+    /// Same for the pelvis linear velocity, m/s.
+    pub estimator_vel_rms_error_mps: [f64; 3],
+    /// OSC wall time per tick (dynamics, PD laws, QP fill and solve), microseconds, and ticks
+    /// whose solve failed.
+    pub osc_solve_median_us: f64,
+    pub osc_solve_p95_us: f64,
+    pub osc_solve_max_us: f64,
+    pub osc_failures: usize,
+    /// Whole control tick (decode to torques), microseconds: the 1 kHz deadline is 1000.
+    pub tick: Latency,
+    /// Lockstep schedule: plans not ready when the (faster than real time) simulation reached
+    /// their tick, which then waited for them. Not deadline misses: see `tick` and the MPC
+    /// solve times for those.
+    pub mpc_waits: usize,
+    /// Why the run ended early, if it did (fall detector).
+    pub fall: Option<String>,
+    pub touchdowns: TouchdownCounts,
+}
+
+/// A latency distribution, microseconds (nearest-rank percentiles).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Latency {
+    pub count: usize,
+    pub median_us: f64,
+    pub p99_us: f64,
+    pub p999_us: f64,
+    pub max_us: f64,
+    /// Samples above `deadline_us`.
+    pub deadline_us: f64,
+    pub over_deadline: usize,
+}
+
+impl Latency {
+    /// The distribution of `samples` (non-finite ones ignored) against a deadline.
+    pub fn of(samples: impl IntoIterator<Item = f64>, deadline_us: f64) -> Latency {
+        let mut v: Vec<f64> = samples.into_iter().filter(|x| x.is_finite()).collect();
+        v.sort_by(f64::total_cmp);
+        Latency {
+            count: v.len(),
+            median_us: percentile_nearest_rank(&v, 50.0),
+            p99_us: percentile_nearest_rank(&v, 99.0),
+            p999_us: percentile_nearest_rank(&v, 99.9),
+            max_us: v.last().copied().unwrap_or(0.0),
+            deadline_us,
+            over_deadline: v.iter().filter(|&&x| x > deadline_us).count(),
+        }
+    }
+}
+
+/// Start transient excluded from the whole-body tracking statistics.
+pub const WHOLE_BODY_SETTLE_S: f64 = 2.0;
+
+fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
+    let all: Vec<(f64, &crate::log::WholeBodyRecord)> = r
+        .log
+        .records
+        .iter()
+        .filter_map(|x| x.whole_body.as_ref().map(|w| (x.t_s, w)))
+        .collect();
+    if all.is_empty() {
+        return None;
+    }
+    let late: Vec<_> = all
+        .iter()
+        .filter(|(t, _)| *t >= WHOLE_BODY_SETTLE_S)
+        .map(|(_, w)| *w)
+        .collect();
+    let rms = |v: &[f64]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt()
+        }
+    };
+    let maxabs = |v: &[f64]| v.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let hz: Vec<f64> = late
+        .iter()
+        .map(|w| w.pelvis_true[2] - w.pelvis_ref[2])
+        .collect();
+    let com =
+        |a: usize| -> Vec<f64> { late.iter().map(|w| w.com_true[a] - w.com_ref[a]).collect() };
+    let est = |a: usize| -> Vec<f64> {
+        all.iter()
+            .map(|(_, w)| w.pelvis_est[a] - w.pelvis_true[a])
+            .collect()
+    };
+    let estv = |a: usize| -> Vec<f64> {
+        all.iter()
+            .map(|(_, w)| w.pelvis_vel_est[a] - w.pelvis_vel_true[a])
+            .collect()
+    };
+    let mut times: Vec<f64> = all.iter().map(|(_, w)| w.osc_solve_us).collect();
+    times.sort_by(f64::total_cmp);
+    let fall = r.events.iter().find_map(|e| match e.kind {
+        EventKind::Fall { what } => Some(format!("{what} at t = {:.3} s", e.t_s)),
+        _ => None,
+    });
+    Some(WholeBodySummary {
+        settle_s: WHOLE_BODY_SETTLE_S,
+        pelvis_height_max_error_m: maxabs(&hz),
+        pelvis_height_rms_error_m: rms(&hz),
+        com_rms_error_m: [rms(&com(0)), rms(&com(1))],
+        com_max_error_m: [maxabs(&com(0)), maxabs(&com(1))],
+        estimator_pos_rms_error_m: [rms(&est(0)), rms(&est(1)), rms(&est(2))],
+        estimator_pos_max_error_m: [maxabs(&est(0)), maxabs(&est(1)), maxabs(&est(2))],
+        estimator_vel_rms_error_mps: [rms(&estv(0)), rms(&estv(1)), rms(&estv(2))],
+        osc_solve_median_us: percentile_nearest_rank(&times, 50.0),
+        osc_solve_p95_us: percentile_nearest_rank(&times, 95.0),
+        osc_solve_max_us: times.last().copied().unwrap_or(0.0),
+        osc_failures: all
+            .iter()
+            .filter(|(_, w)| w.osc_status == crate::log::OscStatus::Failed)
+            .count(),
+        tick: Latency::of(all.iter().map(|(_, w)| w.tick_us), 1000.0),
+        mpc_waits: r
+            .log
+            .records
+            .iter()
+            .filter(|x| x.mpc.is_some_and(|m| m.late))
+            .count(),
+        fall,
+        touchdowns: r.touchdowns.unwrap_or_default(),
+    })
+}
+
+pub fn classify(r: &RunResult, has_obstacles: bool) -> Outcome {
+    // Every event is a failure; the first one decides the outcome.
+    let first_fail = r.events.first();
+    match first_fail.map(|e| e.kind) {
+        Some(EventKind::Collision { .. }) => Outcome::F1Collision,
+        Some(EventKind::LinkLost) => Outcome::Incomplete,
+        Some(_) => Outcome::F2BalanceLost,
+        None if !has_obstacles => Outcome::OkNoObstacle,
+        None if r.switches.iter().any(|s| s.to == Mode::Step)
+            || r.log.records.first().is_some_and(|x| x.mode == Mode::Step) =>
+        {
+            Outcome::S2StepAvoid
+        }
+        None => Outcome::S1StanceAvoid,
+    }
+}
+
+pub fn summarize(
+    r: &RunResult,
+    duration_s: f64,
+    has_obstacles: bool,
+    per_tick: SolveStats,
+) -> Summary {
+    let recs = &r.log.records;
+    let simulated_s = recs.last().map_or(0.0, |x| x.t_s);
+    let (min_clearance_m, min_clearance_t_s) = recs
+        .iter()
+        .filter(|x| x.clearance_m.is_finite())
+        .min_by(|a, b| a.clearance_m.total_cmp(&b.clearance_m))
+        .map_or((None, None), |x| (Some(x.clearance_m), Some(x.t_s)));
+    let window_s = (duration_s / 2.0).min(5.0);
+    let tail: Vec<_> = recs
+        .iter()
+        .filter(|x| x.t_s >= simulated_s - window_s)
+        .collect();
+    let mean = |f: &dyn Fn(&crate::log::TickRecord) -> f64, v: &[&crate::log::TickRecord]| {
+        if v.is_empty() {
+            0.0
+        } else {
+            v.iter().map(|x| f(x)).sum::<f64>() / v.len() as f64
+        }
+    };
+    let mv = [
+        mean(&|x| x.com_vel_in_world[0], &tail),
+        mean(&|x| x.com_vel_in_world[1], &tail),
+    ];
+    let mc = [
+        mean(&|x| x.cmd_vel[0], &tail),
+        mean(&|x| x.cmd_vel[1], &tail),
+    ];
+    let all: Vec<_> = recs.iter().collect();
+    let rms = |a: usize| mean(&|x| (x.com_vel_in_world[a] - x.cmd_vel[a]).powi(2), &all).sqrt();
+    let mut times: Vec<f64> = r
+        .solves
+        .iter()
+        .filter(|s| s.ok)
+        .map(|s| s.time_us)
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let mut iters: Vec<f64> = r
+        .solves
+        .iter()
+        .filter(|s| s.ok)
+        .map(|s| f64::from(s.iterations))
+        .collect();
+    iters.sort_by(f64::total_cmp);
+    Summary {
+        scenario: r.log.scenario.clone(),
+        outcome: classify(r, has_obstacles),
+        judged_on: if r.log.has_plant {
+            "plant"
+        } else {
+            "controller"
+        },
+        state_source: "estimated",
+        robot_io: None,
+        duration_s,
+        simulated_s,
+        min_clearance_m,
+        min_clearance_t_s,
+        mode_switches: r
+            .switches
+            .iter()
+            .map(|s| SwitchOut {
+                t_s: s.t_s,
+                from: s.from,
+                to: s.to,
+            })
+            .collect(),
+        steps_taken: r.steps_taken,
+        max_rho_input: recs.iter().map(|x| x.rho_input_m).fold(0.0, f64::max),
+        theta_ub: r.log.theta_ub,
+        theta_lb: r.log.theta_lb,
+        first_collision_t_s: r
+            .events
+            .iter()
+            .find(|e| matches!(e.kind, EventKind::Collision { .. }))
+            .map(|e| e.t_s),
+        balance_lost_t_s: r
+            .events
+            .iter()
+            .find(|e| !matches!(e.kind, EventKind::Collision { .. }))
+            .map(|e| e.t_s),
+        velocity_tracking: VelocityTracking {
+            window_s,
+            mean_velocity_mps: mv,
+            mean_command_mps: mc,
+            mean_error_mps: [(mv[0] - mc[0]).abs(), (mv[1] - mc[1]).abs()],
+            rms_error_mps: [rms(0), rms(1)],
+        },
+        final_com_m: recs.last().map_or([0.0; 2], |x| x.com_in_world),
+        whole_body: whole_body_summary(r),
+        link: None,
+        solve: SolveSummary {
+            count: r.solves.len(),
+            failures: r.solves.iter().filter(|s| !s.ok).count(),
+            median_us: percentile_nearest_rank(&times, 50.0),
+            p95_us: percentile_nearest_rank(&times, 95.0),
+            max_us: times.last().copied().unwrap_or(0.0),
+            median_iterations: percentile_nearest_rank(&iters, 50.0),
+            fallbacks: r.solves.iter().filter(|s| s.fallback).count(),
+            per_tick,
+        },
+    }
+}

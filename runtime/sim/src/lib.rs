@@ -1,0 +1,13 @@
+//! Simulation of Cassie for the controller: the plants (MuJoCo Cassie behind Cassie's packet
+//! interface, the reduced LIPM), the scripted world (obstacles, pushes), one run loop for both
+//! plants, and the UDP simulator server that serves MuJoCo Cassie the way Agility's simulator
+//! does.
+
+pub mod lipm;
+pub mod mujoco_sim;
+pub mod robot_io;
+pub mod run;
+pub mod server;
+pub mod whole_body;
+
+pub use run::{RunError, simulate, simulate_with_snapshot, summarize, write_outputs};

@@ -1,0 +1,278 @@
+//! Issue 5 and 6 results on the full MuJoCo Cassie: each scenario under `specs/scenarios/mujoco/` is
+//! run through `cassie_sim::simulate` exactly as `cassie-avoid run` runs it, and its outcome and
+//! whole-body statistics are asserted. MuJoCo runs for real (a missing library fails to link).
+
+use cassie_scenario::log::Mode;
+use cassie_scenario::scenario::Scenario;
+use cassie_scenario::summary::{Outcome, RunResult, Summary, WholeBodySummary};
+use std::path::Path;
+
+fn run(name: &str) -> Summary {
+    run_full(name).1
+}
+
+fn run_full(name: &str) -> (RunResult, Summary) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../specs/scenarios/mujoco")
+        .join(format!("{name}.toml"));
+    let sc = Scenario::load(&path).unwrap_or_else(|e| panic!("{}: {e:?}", path.display()));
+    let (result, summary) =
+        cassie_sim::simulate(&sc, |_| {}).unwrap_or_else(|e| panic!("{name}: {e}"));
+    println!(
+        "{name}: {}",
+        serde_json::to_string_pretty(&summary).unwrap_or_default()
+    );
+    (result, summary)
+}
+
+fn whole_body(s: &Summary) -> &WholeBodySummary {
+    s.whole_body
+        .as_ref()
+        .expect("a mujoco run has whole-body statistics")
+}
+
+#[test]
+fn stands_for_20_s_with_the_pelvis_within_2_cm_of_the_command() {
+    let s = run("stand");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "{:?}", wb.fall);
+    assert!(s.simulated_s > 19.99, "ended at {} s", s.simulated_s);
+    // Issue bound: 2 cm (after the 1 s height ramp and 1 s of settling).
+    assert!(
+        wb.pelvis_height_max_error_m < 0.02,
+        "pelvis height error {} m",
+        wb.pelvis_height_max_error_m
+    );
+    assert_eq!(wb.osc_failures, 0);
+    assert_eq!(s.steps_taken, 0);
+}
+
+#[test]
+fn tracks_a_5_cm_lateral_sway_within_1_cm_rms() {
+    let s = run("sway");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "{:?}", wb.fall);
+    assert!(s.simulated_s > 9.99);
+    // Issue bound: 1 cm RMS on the swayed axis (y), on the estimated state the OSC used.
+    assert!(
+        wb.com_rms_error_m[1] < 0.01,
+        "sway RMS error {} m",
+        wb.com_rms_error_m[1]
+    );
+    assert_eq!(wb.osc_failures, 0);
+}
+
+#[test]
+fn recovers_from_a_lateral_push_without_stepping() {
+    let s = run("push");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 7.99);
+    assert_eq!(s.steps_taken, 0);
+    assert!(s.mode_switches.is_empty());
+    // Back near the start CoM (x -0.0165 m at `home`) within 2 cm, 4.8 s after the push.
+    let back = (s.final_com_m[0] + 0.0165).hypot(s.final_com_m[1]);
+    assert!(back < 0.02, "final CoM {:?}", s.final_com_m);
+}
+
+#[test]
+fn leans_away_from_an_approaching_obstacle_in_stance() {
+    let s = run("stance_avoid");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S1StanceAvoid, "fell: {:?}", wb.fall);
+    assert_eq!(s.steps_taken, 0);
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    // The obstacle's surface comes to 0.2 m of the start CoM; leaning away keeps more.
+    assert!(clearance > 0.21, "min clearance {clearance} m");
+}
+
+#[test]
+fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
+    let s = run("fall");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::F2BalanceLost);
+    assert!(
+        s.simulated_s < s.duration_s - 1.0,
+        "ran {} of {} s",
+        s.simulated_s,
+        s.duration_s
+    );
+    let fall = wb
+        .fall
+        .as_deref()
+        .expect("the fall detector names the cause");
+    assert!(
+        fall.contains("pelvis") || fall.contains("non-foot"),
+        "{fall}"
+    );
+}
+
+// Issue 6 (paper Results 1-3) on the full robot. These run on the simulator's true state: on
+// the estimated state stepping still falls within a few steps (`step_in_place.toml`).
+
+/// Largest horizontal distance of the CoM from where it started.
+fn max_wander_m(r: &RunResult) -> f64 {
+    let c0 = r.log.records[0].com_in_world;
+    r.log
+        .records
+        .iter()
+        .map(|x| (x.com_in_world[0] - c0[0]).hypot(x.com_in_world[1] - c0[1]))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn steps_in_place_for_20_s_on_the_true_state() {
+    let (r, s) = run_full("step_in_place_ground_truth");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 19.99, "ended at {} s", s.simulated_s);
+    // 0.4 s steps: 50 step ends in 20 s (the first starts at t = 0).
+    assert!(s.steps_taken >= 49, "{} steps", s.steps_taken);
+    assert!(s.mode_switches.is_empty(), "{:?}", s.mode_switches);
+    // Held in place: measured 0.30 m (the first step from rest moves the CoM sideways to the
+    // new stance foot); bound 0.5 m, half the 1.4 m of the time-based schedule it replaced.
+    let wander = max_wander_m(&r);
+    assert!(wander < 0.5, "CoM wandered {wander} m");
+    assert!(wb.osc_failures < 20, "{} OSC failures", wb.osc_failures);
+    // Contact-driven swing: almost every foot lands by contact, none is forced down.
+    assert!(
+        wb.touchdowns.undetected <= 2,
+        "touchdowns {:?}",
+        wb.touchdowns
+    );
+}
+
+/// Issue bound for walking: the mean velocity over the last 5 s within 10 % of the command's
+/// speed, on each axis (so no drift across the command either).
+fn assert_tracks_within_10_percent(s: &Summary, command: [f64; 2]) {
+    let vt = &s.velocity_tracking;
+    assert_eq!(vt.window_s, 5.0);
+    assert_eq!(vt.mean_command_mps, command);
+    let tol = 0.1 * command[0].hypot(command[1]);
+    for a in 0..2 {
+        assert!(
+            (vt.mean_velocity_mps[a] - command[a]).abs() < tol,
+            "mean velocity {:?} against {command:?}",
+            vt.mean_velocity_mps
+        );
+    }
+}
+
+#[test]
+fn walks_forward_at_1_5_m_s_within_10_percent() {
+    let (r, s) = run_full("walk_forward");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
+    // Measured 1.48 m/s, lateral -0.012 m/s.
+    assert_tracks_within_10_percent(&s, [1.5, 0.0]);
+    // Gait initiation: the weight shift before the first lift-off keeps the start from falling
+    // sideways (measured 0.32 m/s at most in the first second; 0.76 without the shift).
+    let vy_start = r
+        .log
+        .records
+        .iter()
+        .take_while(|x| x.t_s < 1.0)
+        .map(|x| x.com_vel_in_world[1].abs())
+        .fold(0.0, f64::max);
+    assert!(
+        vy_start < 0.5,
+        "lateral CoM speed {vy_start} m/s at the start"
+    );
+    // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
+    // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
+    // CoM moves up to ~5 mm between 200 Hz solves.
+    for x in r.log.records.iter().filter(|x| x.mode == Mode::Step) {
+        let d = [
+            (x.cop_in_world[0] - x.com_in_world[0]).abs(),
+            (x.cop_in_world[1] - x.com_in_world[1]).abs(),
+        ];
+        assert!(
+            d[0] <= 0.8 + 5e-3 && d[1] <= 0.3 + 5e-3,
+            "t {} s: |CoP - CoM| = {d:?}",
+            x.t_s
+        );
+    }
+}
+
+#[test]
+fn walks_sideways_at_0_5_m_s_within_10_percent() {
+    // With the ALIP velocity and the periodic-gait lateral reference (see the scenario file;
+    // with the CoM velocity it overshoots to 0.6-1.0 m/s and falls at 8.2 s). Measured
+    // 0.500 m/s, forward drift -0.005 m/s.
+    let s = run("walk_sideways");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 9.99, "ended at {} s", s.simulated_s);
+    assert_tracks_within_10_percent(&s, [0.0, 0.5]);
+    assert_eq!(wb.touchdowns.undetected, 0, "{:?}", wb.touchdowns);
+}
+
+#[test]
+fn passes_beside_a_static_obstacle_at_1_m_s() {
+    let (r, s) = run_full("static_obstacle");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 9.99, "ended at {} s", s.simulated_s);
+    // Clear of the 0.3 m body (measured 0.27 m), beside it, not stopped in front of it.
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.2, "min clearance {clearance} m");
+    let last = r.log.records.last().expect("records");
+    assert!(
+        last.com_in_world[0] > 5.0,
+        "ended at {:?}",
+        last.com_in_world
+    );
+    let side = r
+        .log
+        .records
+        .iter()
+        .filter(|x| (x.com_in_world[0] - 3.0).abs() < 0.3)
+        .map(|x| (x.com_in_world[1] - 0.05).abs())
+        .fold(f64::INFINITY, f64::min);
+    assert!(side > 0.5, "passed {side} m beside the obstacle centre");
+    // Speed recovers after the obstacle: last 5 s within 10 % of 1 m/s (measured 0.98).
+    let v = s.velocity_tracking.mean_velocity_mps[0];
+    assert!((v - 1.0).abs() < 0.1, "mean velocity {v}");
+}
+
+#[test]
+fn steps_around_two_crossing_obstacles_and_back_to_the_target() {
+    let s = run("two_obstacles");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
+    let clearance = s.min_clearance_m.expect("obstacles were present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Back at the target (1.5, 0) once both have passed (measured within 0.25 m).
+    let d = (s.final_com_m[0] - 1.5).hypot(s.final_com_m[1]);
+    assert!(d < 0.35, "final CoM {:?}", s.final_com_m);
+}
+
+#[test]
+fn switches_to_stepping_to_avoid_and_back_to_standing() {
+    let s = run("mode_switch");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Stand -> step when rho_input crosses theta_ub (measured 4.0 s; reduced model 4.4 s), then
+    // step -> stand once the obstacle has passed (measured 10.4 s; reduced 12.4 s), and the run
+    // ends standing.
+    //
+    // That last part is fragile: the stepping in place leaves the feet 7 cm apart, and on that
+    // stance the OSC does not realise the planned CoP (measured at 11.2 s of a run that drifted:
+    // planned y 0.045, realised 0.012 from equal foot loads). With the active set on the MPC
+    // alone the nominal run drifted and stepped again at 11.5 s; `cassie-avoid sweep` shows such
+    // variants. README, "Not yet".
+    let sw = &s.mode_switches;
+    assert!(sw.len() >= 2, "{sw:?}");
+    assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
+    assert!((3.0..6.0).contains(&sw[0].t_s), "{sw:?}");
+    assert_eq!((sw[1].from, sw[1].to), (Mode::Step, Mode::Stand), "{sw:?}");
+    assert!((8.0..13.0).contains(&sw[1].t_s), "{sw:?}");
+    let last = sw.last().expect("two switches");
+    assert_eq!((last.from, last.to), (Mode::Step, Mode::Stand), "{sw:?}");
+    assert!(s.max_rho_input > s.theta_ub);
+}
