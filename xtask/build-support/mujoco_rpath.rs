@@ -1,10 +1,12 @@
 // The build script of every crate that links MuJoCo (`include!`d by their `build.rs`): bakes
-// an rpath to the MuJoCo shared library into every binary and test of the crate, so they run
-// without LD_LIBRARY_PATH, and warns when `cargo xtask setup` has not provided it.
+// an rpath to the MuJoCo shared library into the crate's binaries and tests, so they run without
+// LD_LIBRARY_PATH, and warns when `cargo xtask setup` has not provided it.
 
 use std::path::Path;
 
-fn main() {
+/// Which targets get the rpath: `rustc-link-arg` (bins, tests, benches, examples) or
+/// `rustc-link-arg-tests` (tests only: a crate whose binary must not know of MuJoCo).
+fn mujoco_rpath(directive: &str) {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");
     // Set (absolute) by .cargo/config.toml; `cargo xtask setup` unpacks the library there.
     let dir = std::env::var("MUJOCO_DYNAMIC_LINK_DIR").unwrap_or_default();
@@ -18,7 +20,6 @@ fn main() {
         );
     }
     if !dir.is_empty() {
-        // Applies to bins, tests, benches and examples of this package.
-        println!("cargo::rustc-link-arg=-Wl,-rpath,{dir}");
+        println!("cargo::{directive}=-Wl,-rpath,{dir}");
     }
 }

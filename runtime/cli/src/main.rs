@@ -9,7 +9,7 @@
 //!   `cassie-control`), against the simulator server or the robot.
 
 use cassie_scenario::{RobotIo, Scenario};
-use cassie_sim::server::{EndReason, ServerOptions};
+use cassie_sim::server::{EndReason, ServerEvent, ServerOptions};
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::io::Write;
@@ -305,17 +305,17 @@ fn sim_server(
     if let Err(e) = ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)) {
         eprintln!("warning: Ctrl-C will not stop the server cleanly: {e}");
     }
-    eprintln!(
-        "sim-server: MuJoCo Cassie ({} I/O, {}) on {bind}; waiting for the controller's first packet",
-        opts.robot_io.as_str(),
-        if realtime {
-            "real time, 2 kHz"
-        } else {
-            "lockstep"
-        }
-    );
-    let report_ = match cassie_sim::server::serve(&opts, &stop, |peer| {
-        eprintln!("sim-server: started by {peer}");
+    let mode = if realtime {
+        "real time, 2 kHz"
+    } else {
+        "lockstep"
+    };
+    let io = opts.robot_io.as_str();
+    let report_ = match cassie_sim::server::serve(&opts, &stop, |e| match e {
+        ServerEvent::Listening(addr) => eprintln!(
+            "sim-server: MuJoCo Cassie ({io} I/O, {mode}) on {addr}; waiting for the controller's first packet"
+        ),
+        ServerEvent::Started(peer) => eprintln!("sim-server: started by {peer}"),
     }) {
         Ok(r) => r,
         Err(e) => {

@@ -285,6 +285,7 @@ fn lockstep(
             // The robot's next packet is answered too (it belongs to this tick), then done.
             if ticks >= n_ticks {
                 if let Ok(n) = socket.recv(&mut buf) {
+                    link.received += 1;
                     let a = endpoint.answer(&buf[..n], &tracks, &command, None);
                     let _ = socket.send(&a.bytes);
                 }

@@ -49,6 +49,12 @@ pub const DRIVE_VELOCITY_TAPS: [f64; 9] = [
 pub const JOINT_VELOCITY_B: [f64; 4] = [12.348, 12.348, -12.348, -12.348];
 pub const JOINT_VELOCITY_A: [f64; 3] = [1.0, -1.7658, 0.79045];
 
+/// The torque a motor can give at motor speed `w` (rad/s): `tmax` up to half the no-load speed
+/// `wmax`, then falling linearly to zero at `wmax` (the public simulator's motor model).
+pub fn motor_torque_limit(tmax: f64, w: f64, wmax: f64) -> f64 {
+    (2.0 * tmax * (1.0 - w.abs() / wmax)).clamp(0.0, tmax)
+}
+
 /// Why an exchange could not produce a packet.
 #[derive(Debug, thiserror::Error)]
 pub enum RobotError {
@@ -118,6 +124,17 @@ impl CassieRobot {
 
     pub fn io(&self) -> RobotIo {
         self.io
+    }
+
+    /// Sets radio channel 8 as the robot reports it (below 1: safe torque off). The operator's
+    /// switch, for tests and fault injection.
+    pub fn set_radio_channel_8(&mut self, value: f64) {
+        self.radio_channel_8 = value;
+    }
+
+    /// The input held (the last valid controller packet's torques, output side).
+    pub fn held_torque(&self) -> [f64; NU] {
+        self.input.torque
     }
 
     /// Drops the held input (real time: no packet for too long): zero torque from now on.
@@ -302,6 +319,16 @@ mod tests {
             (slope / 2000.0 / std::f64::consts::PI - 1.0).abs() < 1e-3,
             "{slope}"
         );
+    }
+
+    #[test]
+    fn the_motor_limit_falls_with_speed() {
+        let (tmax, wmax) = (4.5, 303.7);
+        assert_eq!(motor_torque_limit(tmax, 0.0, wmax), tmax);
+        assert_eq!(motor_torque_limit(tmax, -0.5 * wmax, wmax), tmax);
+        assert!((motor_torque_limit(tmax, 0.75 * wmax, wmax) - 0.5 * tmax).abs() < 1e-12);
+        assert_eq!(motor_torque_limit(tmax, wmax, wmax), 0.0);
+        assert_eq!(motor_torque_limit(tmax, 2.0 * wmax, wmax), 0.0);
     }
 
     /// The joint IIR's steady-state gain on a ramp is 2000 per sample (a derivative at 2 kHz)

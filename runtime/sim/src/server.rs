@@ -83,15 +83,26 @@ pub struct ServerReport {
     pub timed_out_cycles: u64,
     /// The plant's true state at the controller's ticks.
     pub result: RunResult,
+    /// The torques held at the end (the last valid controller packet's).
+    pub final_torque: [f64; 10],
     pub robot_io: RobotIo,
     pub realtime: bool,
+}
+
+/// What the server tells its caller while it runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServerEvent {
+    /// Listening on this address (port 0 in the options: the port chosen).
+    Listening(SocketAddr),
+    /// The first valid packet came from this controller.
+    Started(SocketAddr),
 }
 
 /// Serves until the duration, a fall, or `stop`.
 pub fn serve(
     opts: &ServerOptions,
     stop: &AtomicBool,
-    mut on_start: impl FnMut(SocketAddr),
+    mut on_event: impl FnMut(ServerEvent),
 ) -> Result<ServerReport, ServerError> {
     let mut sc = match &opts.scenario {
         Some(sc) => sc.clone(),
@@ -113,6 +124,7 @@ pub fn serve(
         source,
     })?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;
+    on_event(ServerEvent::Listening(socket.local_addr()?));
     let max_packets = opts
         .duration_s
         .map(|d| (d / cassie_control::controller::CONTROL_DT_S).round() as u64 * 2);
@@ -127,6 +139,7 @@ pub fn serve(
         late_cycles: 0,
         timed_out_cycles: 0,
         result: Recorder::new(&sc, 0, true).finish(None),
+        final_torque: [0.0; 10],
         robot_io: opts.robot_io,
         realtime: opts.realtime,
     };
@@ -146,7 +159,7 @@ pub fn serve(
             Err(e) => return Err(e.into()),
         }
     };
-    on_start(peer);
+    on_event(ServerEvent::Started(peer));
     let mut pending: Option<Vec<u8>> = Some(first);
     let end = if opts.realtime {
         socket.set_nonblocking(true)?;
@@ -234,6 +247,7 @@ pub fn serve(
     };
     report.end = end;
     report.steps = plant.packets();
+    report.final_torque = plant.robot().held_torque();
     report.result = rec.finish(None);
     Ok(report)
 }

@@ -1,15 +1,18 @@
 //! A counting global allocator for allocation-free tests: counts allocations (and frees) only
 //! on the measuring thread and only inside the measuring window, so the test harness's own
 //! threads do not interfere. A test binary includes it with `#[path]`; it installs itself as
-//! that binary's global allocator.
+//! that binary's global allocator. [`allocations_on_all_threads_in`] counts every thread's
+//! (for code that runs helper threads, e.g. the controller's MPC thread); use it only in a test
+//! binary of its own, where no other test runs concurrently.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 
 struct Counting;
 
 static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static ALL_THREADS: AtomicBool = AtomicBool::new(false);
 
 thread_local! {
     // `const` init of a `Cell<bool>`: no lazy initialisation, no destructor, so reading it from
@@ -18,7 +21,7 @@ thread_local! {
 }
 
 fn note() {
-    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+    if ALL_THREADS.load(Ordering::Relaxed) || COUNTING.try_with(Cell::get).unwrap_or(false) {
         ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
     }
 }
@@ -52,4 +55,14 @@ pub fn allocations_in(f: impl FnOnce()) -> usize {
     f();
     COUNTING.with(|c| c.set(false));
     ALLOCATIONS.load(Ordering::Relaxed) - before
+}
+
+/// Allocations (and frees) made by any thread while `f` runs.
+#[allow(dead_code)]
+pub fn allocations_on_all_threads_in(f: impl FnOnce()) -> usize {
+    let before = ALLOCATIONS.load(Ordering::SeqCst);
+    ALL_THREADS.store(true, Ordering::SeqCst);
+    f();
+    ALL_THREADS.store(false, Ordering::SeqCst);
+    ALLOCATIONS.load(Ordering::SeqCst) - before
 }
