@@ -43,6 +43,7 @@ fn over_udp(sc: &Scenario, realtime: bool, out: &Path) -> (ControlReport, Server
         model: None,
         robot_io: sc.mujoco.robot_io,
         scenario: Some(sc.clone()),
+        snapshot: None,
     };
     let (tx, rx) = std::sync::mpsc::channel::<SocketAddr>();
     let server = std::thread::spawn(move || {

@@ -58,33 +58,40 @@ enum Cmd {
     },
     /// Serve MuJoCo Cassie over Cassie's UDP protocol, as Agility's simulator does: lockstep by
     /// default (one 0.5 ms step per controller packet), or real time at 2 kHz.
-    SimServer {
-        /// Address to listen on.
-        #[arg(long, default_value = "127.0.0.1:25000")]
-        bind: String,
-        /// Run at 2 kHz on the wall clock, reusing the last input (zeroed after 10 ms without
-        /// packets).
-        #[arg(long)]
-        realtime: bool,
-        /// Stop after this much simulated time, seconds (default: until Ctrl-C or a fall).
-        #[arg(long, value_name = "T")]
-        duration_s: Option<f64>,
-        /// MJCF of the robot (default: the scenario's, else the vendored Cassie).
-        #[arg(long)]
-        model: Option<PathBuf>,
-        /// The robot's interface: `cassie` (quantised encoders, filters, torque delay and
-        /// limits) or `ideal`.
-        #[arg(long, default_value = "cassie", value_parser = ["cassie", "ideal"])]
-        robot_io: String,
-        /// A scenario file whose pushes, obstacles and model to simulate.
-        #[arg(long)]
-        scenario: Option<PathBuf>,
-        /// Write the plant's true state (`plant.csv`) and `server.json` here.
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
+    SimServer(SimServerArgs),
     /// Run a scenario's controller against a robot over UDP (the same as `cassie-control`).
     Control(cassie_robot::cli::ControlArgs),
+}
+
+#[derive(clap::Args)]
+struct SimServerArgs {
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:25000")]
+    bind: String,
+    /// Run at 2 kHz on the wall clock, reusing the last input (zeroed after 10 ms without
+    /// packets).
+    #[arg(long)]
+    realtime: bool,
+    /// Stop after this much simulated time, seconds (default: until Ctrl-C or a fall).
+    #[arg(long, value_name = "T")]
+    duration_s: Option<f64>,
+    /// MJCF of the robot (default: the scenario's, else the vendored Cassie).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// The robot's interface: `cassie` (quantised encoders, filters, torque delay and
+    /// limits; the default unless the scenario file sets `[mujoco] robot_io`) or `ideal`.
+    #[arg(long, value_parser = ["cassie", "ideal"])]
+    robot_io: Option<String>,
+    /// A scenario file whose pushes, obstacles and model to simulate.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Write the plant's true state (`plant.csv`) and `server.json` here.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Render the robot and the obstacles at this simulated time (s) into <out>/robot.png
+    /// (needs --out; offscreen EGL where available).
+    #[arg(long, value_name = "T_S", requires = "out")]
+    robot_image: Option<f64>,
 }
 
 /// Runs shorter than this (simulated seconds) get no progress bar.
@@ -117,15 +124,7 @@ fn main() -> ExitCode {
             robot_image,
         } => run(scenario, out, no_plots, quiet, robot_image),
         Cmd::Sweep { scenario } => sweep(&scenario),
-        Cmd::SimServer {
-            bind,
-            realtime,
-            duration_s,
-            model,
-            robot_io,
-            scenario,
-            out,
-        } => sim_server(bind, realtime, duration_s, model, &robot_io, scenario, out),
+        Cmd::SimServer(args) => sim_server(args),
         Cmd::Control(args) => cassie_robot::cli::main_with(args),
     }
 }
@@ -264,15 +263,32 @@ fn sweep(path: &std::path::Path) -> ExitCode {
     }
 }
 
-fn sim_server(
-    bind: String,
-    realtime: bool,
-    duration_s: Option<f64>,
-    model: Option<PathBuf>,
-    robot_io: &str,
-    scenario: Option<PathBuf>,
-    out: Option<PathBuf>,
-) -> ExitCode {
+fn sim_server(args: SimServerArgs) -> ExitCode {
+    let SimServerArgs {
+        bind,
+        realtime,
+        duration_s,
+        model,
+        robot_io,
+        scenario,
+        out,
+        robot_image,
+    } = args;
+    let robot_io = robot_io.as_deref();
+    let snapshot = match (robot_image, &out) {
+        (Some(t), Some(dir)) if t.is_finite() && t >= 0.0 => {
+            if let Err(e) = std::fs::create_dir_all(dir) {
+                eprintln!("cannot create {}: {e}", dir.display());
+                return ExitCode::FAILURE;
+            }
+            Some((t, dir.join("robot.png")))
+        }
+        (Some(t), _) => {
+            eprintln!("error: --robot-image {t} is not a time in seconds");
+            return ExitCode::from(2);
+        }
+        _ => None,
+    };
     let bind = match bind.to_socket_addrs().map(|mut a| a.next()) {
         Ok(Some(a)) => a,
         _ => {
@@ -293,12 +309,16 @@ fn sim_server(
         realtime,
         duration_s,
         model,
-        robot_io: if robot_io == "ideal" {
-            RobotIo::Ideal
-        } else {
-            RobotIo::Cassie
+        robot_io: match robot_io {
+            Some("ideal") => RobotIo::Ideal,
+            Some(_) => RobotIo::Cassie,
+            None => scenario
+                .as_ref()
+                .filter(|s| s.mujoco.robot_io_given)
+                .map_or(RobotIo::Cassie, |s| s.mujoco.robot_io),
         },
         scenario,
+        snapshot,
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
@@ -345,6 +365,11 @@ fn sim_server(
         fall.as_ref()
             .map_or(String::new(), |f| format!("; fell: {f}")),
     );
+    match &report_.robot_image {
+        Some(Ok(p)) => println!("wrote {}", p.display()),
+        Some(Err(why)) => eprintln!("no robot image: {why}"),
+        None => {}
+    }
     if let Some(dir) = out {
         match cassie_sim::server::write_outputs(&dir, &report_) {
             Ok(paths) => {

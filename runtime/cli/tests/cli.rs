@@ -405,3 +405,92 @@ fn sweep_tabulates_the_variants_of_a_scenario() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A free loopback UDP port (bound and released: the OS will not hand it out again at once).
+fn free_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a loopback port")
+}
+
+/// The two-terminal use, as the README shows it: `cassie-avoid sim-server` in one process,
+/// `cassie-avoid control` in another, over loopback in lockstep. Both exit 0 and write their
+/// files; the server renders the robot with the scenario's obstacle where a renderer exists.
+#[test]
+fn sim_server_and_control_over_loopback() {
+    let dir = temp_dir("udp");
+    let scenario = dir.join("avoid.toml");
+    std::fs::write(
+        &scenario,
+        r#"
+name = "cli_udp"
+duration_s = 1.0
+backend = "mujoco"
+[command]
+kind = "hold"
+[[obstacle]]
+position = [0.6, 0.0]
+radius = 0.2
+danger_radius = 0.3
+[planner]
+stepping = false
+[mujoco]
+robot_io = "ideal"
+"#,
+    )
+    .unwrap();
+    let port = free_port();
+    let robot = format!("127.0.0.1:{port}");
+    let server = Command::new(binary())
+        .args(["sim-server", "--bind", &robot, "--duration-s", "1"])
+        .arg("--scenario")
+        .arg(&scenario)
+        .arg("--out")
+        .arg(dir.join("server"))
+        .args(["--robot-image", "0.5"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("start the sim-server");
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let control = run(&[
+        "control".as_ref(),
+        scenario.as_os_str(),
+        "--robot".as_ref(),
+        robot.as_ref(),
+        "--bind".as_ref(),
+        "127.0.0.1:0".as_ref(),
+        "--out".as_ref(),
+        dir.join("control").as_os_str(),
+    ]);
+    assert_no_panic(&control);
+    assert!(control.status.success(), "{}", describe(&control));
+    let server = server.wait_with_output().expect("the server exits");
+    assert_no_panic(&server);
+    assert!(server.status.success(), "{}", describe(&server));
+    let server_out = text(&server.stdout);
+    assert!(server_out.contains("ended (duration)"), "{server_out}");
+    for f in ["log.csv", "timing.csv", "summary.json", "top_down.png"] {
+        assert!(dir.join("control").join(f).is_file(), "control/{f}");
+    }
+    for f in ["plant.csv", "server.json"] {
+        assert!(dir.join("server").join(f).is_file(), "server/{f}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("server/server.json")).unwrap()).unwrap();
+    assert_eq!(s["robot_io"], "ideal", "the scenario's interface: {s}");
+    assert_eq!(s["steps"], 2000);
+    assert!(
+        s["min_clearance_m"].as_f64().is_some_and(|c| c > 0.3),
+        "{s}"
+    );
+    // The image where the machine can render (the message names why not otherwise).
+    let png = dir.join("server/robot.png");
+    assert!(
+        png.is_file() || text(&server.stderr).contains("no robot image"),
+        "{}",
+        describe(&server)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

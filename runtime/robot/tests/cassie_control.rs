@@ -43,6 +43,7 @@ fn server(duration_s: Option<f64>) -> (SocketAddr, Arc<AtomicBool>, JoinHandle<S
         model: None,
         robot_io: RobotIo::Ideal,
         scenario: None,
+        snapshot: None,
     };
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();

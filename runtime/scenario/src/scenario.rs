@@ -212,6 +212,8 @@ pub struct MujocoOptions {
     pub mpc_velocity: MpcVelocity,
     /// The simulated robot's interface (in process: `ideal` unless the file says otherwise).
     pub robot_io: RobotIo,
+    /// The file set `robot_io` (the simulator server's own default is `cassie`).
+    pub robot_io_given: bool,
 }
 
 pub use cassie_control::controller::DEFAULT_PELVIS_HEIGHT_M;
@@ -226,6 +228,7 @@ impl Default for MujocoOptions {
             sway: None,
             mpc_velocity: MpcVelocity::Com,
             robot_io: RobotIo::Ideal,
+            robot_io_given: false,
         }
     }
 }
@@ -834,6 +837,7 @@ impl V<'_> {
             );
         }
         if let Some(io) = &m.robot_io {
+            o.robot_io_given = true;
             o.robot_io = self.choice(
                 io,
                 "mujoco.robot_io",

@@ -790,10 +790,54 @@ impl CassieSim {
         height: u32,
         view: RenderView,
     ) -> Result<(), RenderError> {
+        self.render_png_with(path, width, height, view, &[])
+    }
+
+    /// [`CassieSim::render_png`] with `markers` drawn into the scene (obstacles and their
+    /// danger discs: they are not bodies of the model).
+    pub fn render_png_with(
+        &mut self,
+        path: &Path,
+        width: u32,
+        height: u32,
+        view: RenderView,
+        markers: &[Marker],
+    ) -> Result<(), RenderError> {
         let (w, h) = (width.clamp(16, 4096), height.clamp(16, 4096));
         let pelvis = self.data.xpos()[self.pelvis_body];
-        let rgb = render::render_rgb(&mut self.data, w, h, pelvis, view)?;
+        let rgb = render::render_rgb(&mut self.data, w, h, pelvis, view, markers)?;
         write_png(path, &rgb, w, h)
+    }
+}
+
+/// A vertical cylinder drawn into a rendered scene: base centre on the floor (x, y), radius,
+/// height, colour (RGBA, 0..1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Marker {
+    pub centre: [f64; 2],
+    pub radius_m: f64,
+    pub height_m: f64,
+    pub rgba: [f32; 4],
+}
+
+impl Marker {
+    /// An obstacle: its body (translucent red, 0.5 m tall, so the robot behind it shows) and its
+    /// danger disc (a thin translucent disc).
+    pub fn obstacle(centre: [f64; 2], radius_m: f64, danger_radius_m: f64) -> [Marker; 2] {
+        [
+            Marker {
+                centre,
+                radius_m,
+                height_m: 0.5,
+                rgba: [0.85, 0.15, 0.15, 0.7],
+            },
+            Marker {
+                centre,
+                radius_m: danger_radius_m,
+                height_m: 0.004,
+                rgba: [0.95, 0.55, 0.1, 0.35],
+            },
+        ]
     }
 }
 
@@ -843,7 +887,7 @@ mod render {
     use mujoco_rs::mujoco_c as c;
     use mujoco_rs::prelude::*;
 
-    use super::{RenderError, RenderView};
+    use super::{Marker, RenderError, RenderView};
 
     unsafe extern "C" {
         fn dlopen(filename: *const c_char, flag: c_int) -> *mut c_void;
@@ -1011,6 +1055,7 @@ mod render {
         h: u32,
         lookat: [f64; 3],
         view: RenderView,
+        markers: &[Marker],
     ) -> Result<Vec<u8>, RenderError> {
         let egl = load_egl()?;
         let _ctx = make_context(&egl)?;
@@ -1056,6 +1101,26 @@ mod render {
                 c::mjtCatBit::mjCAT_ALL as c_int,
                 &mut *scn,
             );
+            for m in markers {
+                if scn.ngeom >= scn.maxgeom {
+                    break;
+                }
+                let half = 0.5 * m.height_m;
+                // MuJoCo cylinders: radius, half-height (as in a model's geom size).
+                let size = [m.radius_m, half, 0.0];
+                let pos = [m.centre[0], m.centre[1], half];
+                let mat = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+                let geom = scn.geoms.add(scn.ngeom as usize);
+                c::mjv_initGeom(
+                    geom,
+                    c::mjtGeom::mjGEOM_CYLINDER as c_int,
+                    &size,
+                    &pos,
+                    &mat,
+                    &m.rgba,
+                );
+                scn.ngeom += 1;
+            }
             c::mjr_render(viewport, &mut *scn, &*con);
             c::mjr_readPixels(rgb.as_mut_ptr(), std::ptr::null_mut(), viewport, &*con);
             let gl_error = c::mjr_getError();

@@ -14,7 +14,7 @@
 //! (the controller's 1 kHz ticks) and ends at `duration_s` of simulated time, on a fall, or when
 //! `stop` is set (Ctrl-C).
 
-use crate::mujoco_sim::default_scene_path;
+use crate::mujoco_sim::{Marker, RenderView, default_scene_path};
 use crate::robot_io::RobotIo;
 use crate::run::RunError;
 use crate::whole_body::{CassiePlant, fall_event};
@@ -44,6 +44,8 @@ pub struct ServerOptions {
     pub robot_io: RobotIo,
     /// Pushes, obstacles and model of a scenario file.
     pub scenario: Option<Scenario>,
+    /// Render the robot (and the obstacles) at this simulated time into this PNG.
+    pub snapshot: Option<(f64, PathBuf)>,
 }
 
 /// Why serving stopped before it started, or failed.
@@ -85,6 +87,8 @@ pub struct ServerReport {
     pub result: RunResult,
     /// The torques held at the end (the last valid controller packet's).
     pub final_torque: [f64; 10],
+    /// The snapshot asked for: written, or why not.
+    pub robot_image: Option<Result<PathBuf, String>>,
     pub robot_io: RobotIo,
     pub realtime: bool,
 }
@@ -140,6 +144,7 @@ pub fn serve(
         timed_out_cycles: 0,
         result: Recorder::new(&sc, 0, true).finish(None),
         final_torque: [0.0; 10],
+        robot_image: None,
         robot_io: opts.robot_io,
         realtime: opts.realtime,
     };
@@ -161,6 +166,11 @@ pub fn serve(
     };
     on_event(ServerEvent::Started(peer));
     let mut pending: Option<Vec<u8>> = Some(first);
+    let mut snapshot = Snapshot {
+        at: opts.snapshot.clone(),
+        obstacles: sc.obstacles.clone(),
+        image: None,
+    };
     let end = if opts.realtime {
         socket.set_nonblocking(true)?;
         let mut next = Instant::now();
@@ -193,13 +203,15 @@ pub fn serve(
                 plant.robot_mut().zero_input();
                 report.timed_out_cycles += 1;
             }
-            match step(
+            let end = step(
                 &mut plant,
                 newest.as_ref().map(|p| &p[..]),
                 &mut rec,
                 &socket,
                 peer,
-            )? {
+            )?;
+            snapshot.take(&mut plant);
+            match end {
                 Some(e) => break e,
                 None if max_packets.is_some_and(|m| plant.packets() >= m) => {
                     break EndReason::Duration;
@@ -218,7 +230,9 @@ pub fn serve(
     } else {
         loop {
             if let Some(p) = pending.take() {
-                if let Some(e) = step(&mut plant, Some(&p), &mut rec, &socket, peer)? {
+                let end = step(&mut plant, Some(&p), &mut rec, &socket, peer)?;
+                snapshot.take(&mut plant);
+                if let Some(e) = end {
                     break e;
                 }
                 if max_packets.is_some_and(|m| plant.packets() >= m) {
@@ -247,6 +261,7 @@ pub fn serve(
     };
     report.end = end;
     report.steps = plant.packets();
+    report.robot_image = snapshot.image;
     report.final_torque = plant.robot().held_torque();
     report.result = rec.finish(None);
     Ok(report)
@@ -284,6 +299,37 @@ fn step(
         return Ok(Some(EndReason::Fall));
     }
     Ok(None)
+}
+
+/// A robot image to take once simulated time reaches `at`.
+struct Snapshot {
+    at: Option<(f64, PathBuf)>,
+    obstacles: Vec<cassie_scenario::scenario::Obstacle>,
+    image: Option<Result<PathBuf, String>>,
+}
+
+impl Snapshot {
+    fn take(&mut self, plant: &mut CassiePlant) {
+        let t_s = plant.next_time();
+        let Some((at, path)) = self.at.as_ref().filter(|(at, _)| t_s >= *at) else {
+            return;
+        };
+        let markers: Vec<Marker> = self
+            .obstacles
+            .iter()
+            .filter(|o| o.present_at(*at))
+            .flat_map(|o| Marker::obstacle(o.centre_at(*at), o.radius_m, o.danger_radius_m))
+            .collect();
+        self.image = Some(
+            plant
+                .robot_mut()
+                .sim_mut()
+                .render_png_with(path, 960, 720, RenderView::default(), &markers)
+                .map(|()| path.clone())
+                .map_err(|e| e.to_string()),
+        );
+        self.at = None;
+    }
 }
 
 fn valid(bytes: &[u8]) -> bool {

@@ -8,7 +8,7 @@
 //! are the same simulation. In process the controller is the control core's
 //! [`LockstepEndpoint`], handed the packet bytes directly: per tick two packet exchanges.
 
-use crate::mujoco_sim::{CassieSim, Fall, FallKind, RenderView, default_scene_path};
+use crate::mujoco_sim::{CassieSim, Fall, FallKind, Marker, RenderView, default_scene_path};
 use crate::robot_io::{CassieRobot, RobotError};
 use crate::run::{Backend, RunError, World};
 use cassie_abi::{CONTROLLER_PACKET_LEN, ROBOT_PACKET_LEN};
@@ -171,6 +171,7 @@ pub struct CassieBackend {
     snapshot: Option<(f64, PathBuf)>,
     pub robot_image: Option<Result<PathBuf, String>>,
     duration_s: f64,
+    obstacles: Vec<cassie_scenario::scenario::Obstacle>,
 }
 
 impl CassieBackend {
@@ -189,6 +190,7 @@ impl CassieBackend {
             snapshot: snapshot.map(|(t, p)| (t, p.to_path_buf())),
             robot_image: None,
             duration_s: sc.duration_s,
+            obstacles: sc.obstacles.clone(),
         })
     }
 }
@@ -234,11 +236,17 @@ impl Backend for CassieBackend {
             && self.robot_image.is_none()
             && t_s + self.control_dt_s() >= at.min(self.duration_s - self.control_dt_s())
         {
+            let markers: Vec<Marker> = self
+                .obstacles
+                .iter()
+                .filter(|o| o.present_at(t_s))
+                .flat_map(|o| Marker::obstacle(o.centre_at(t_s), o.radius_m, o.danger_radius_m))
+                .collect();
             self.robot_image = Some(
                 self.plant
                     .robot_mut()
                     .sim_mut()
-                    .render_png(path, 960, 720, RenderView::default())
+                    .render_png_with(path, 960, 720, RenderView::default(), &markers)
                     .map(|()| path.clone())
                     .map_err(|e| e.to_string()),
             );
