@@ -38,7 +38,8 @@ usage: cargo xtask <command>
 commands:
   setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv
   test               setup, codegen --check, cargo fmt --check, the workspace tests
-  demo               setup, run the mode switch (MuJoCo and reduced model) and MuJoCo stance avoidance, print their plots
+  demo               setup, run the mode switch (MuJoCo and reduced model), MuJoCo stance avoidance, and
+                     stance avoidance over UDP (sim-server + cassie-control); print their plots
   codegen [--check]  regenerate the committed code under generated/ (or check it is fresh)";
 
 fn main() -> ExitCode {
@@ -703,6 +704,7 @@ fn demo(root: &Path) -> Result<(), Error> {
                 .args(extra),
         )?;
     }
+    demo_over_udp(root)?;
     let mut pngs = Vec::new();
     collect_pngs(&out, &mut pngs);
     pngs.sort();
@@ -718,6 +720,72 @@ fn demo(root: &Path) -> Result<(), Error> {
     println!("demo: plots:");
     for png in pngs {
         println!("  {}", png.display());
+    }
+    Ok(())
+}
+
+/// The hardware runtime in the demo: the simulator server and the controller process, two
+/// programs talking Cassie's UDP protocol on loopback (lockstep), running stance avoidance on
+/// the estimated state. The server serves the `ideal` robot interface: with the `cassie` one
+/// (quantised encoders, filters, torque delay) the controller cannot stand yet (README).
+fn demo_over_udp(root: &Path) -> Result<(), Error> {
+    let step = "demo (UDP)";
+    run_streamed(
+        step,
+        cargo(root).args([
+            "build",
+            "--release",
+            "--quiet",
+            "-p",
+            "cassie-cli",
+            "-p",
+            "cassie-robot",
+        ]),
+    )?;
+    let target = env::var_os("CARGO_TARGET_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("target"))
+        .join("release");
+    let scenario = "specs/scenarios/mujoco/stance_avoid.toml";
+    let out = root.join("out/demo/udp_stance_avoid");
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .map_err(|e| Error::new(step, format!("no free loopback port: {e}")))?;
+    let robot = format!("127.0.0.1:{port}");
+    let mut server = Command::new(target.join("cassie-avoid"))
+        .current_dir(root)
+        .args(["sim-server", "--bind", &robot, "--robot-io", "ideal"])
+        .args([
+            "--scenario",
+            scenario,
+            "--duration-s",
+            "8",
+            "--robot-image",
+            "4.0",
+        ])
+        .arg("--out")
+        .arg(out.join("server"))
+        .spawn()
+        .map_err(|e| Error::new(step, format!("cannot start the sim-server: {e}")))?;
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let control = run_streamed(
+        step,
+        Command::new(target.join("cassie-control"))
+            .current_dir(root)
+            .args([scenario, "--robot", &robot, "--bind", "127.0.0.1:0"])
+            .arg("--out")
+            .arg(&out),
+    );
+    let server_status = server
+        .wait()
+        .map_err(|e| Error::new(step, format!("sim-server: {e}")))?;
+    control?;
+    if !server_status.success() {
+        return Err(Error::new(
+            step,
+            format!("the sim-server exited with {server_status}"),
+        ));
     }
     Ok(())
 }

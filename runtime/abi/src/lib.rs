@@ -1,6 +1,7 @@
 //! Cassie's UDP interface, byte-exact: `cassie_out_t` (robot -> controller, 697 bytes),
 //! `cassie_user_in_t` (controller -> robot, 58 bytes) and the 2-byte packet header, as declared
-//! in Agility's headers (`../shared/reference/cassie-abi/`) and packed by Agility's library:
+//! in Agility's headers (`cassie_out_t.h`, `cassie_user_in_t.h`, `udp.h`, published with the
+//! open-source Cassie MuJoCo simulator) and packed by Agility's library:
 //! fields in declaration order, no padding, little-endian, every `double` as a 32-bit float,
 //! `bool` as one byte.
 //!

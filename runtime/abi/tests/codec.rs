@@ -1,5 +1,5 @@
 //! The codec against Agility's layout: golden byte offsets from the reference headers
-//! (`../shared/reference/cassie-abi/README.md`, verified against Agility's packing library),
+//! (the project's reference notes on Agility's headers, verified against Agility's packing library),
 //! exact round trips of every field, and typed errors (never a panic) on malformed bytes.
 
 use cassie_abi::*;

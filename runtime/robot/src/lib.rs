@@ -132,7 +132,7 @@ pub fn run(
     // Leave the robot with zero torque.
     let mut h = HeaderTracker::new();
     for _ in 0..GOODBYE_PACKETS {
-        let _ = socket.send(&command_packet(h.next_unsolicited(), &[0.0; 10]));
+        let _ = send(&socket, &command_packet(h.next_unsolicited(), &[0.0; 10]));
     }
     if end == "link_lost" {
         let t_s = rec.records().last().map_or(0.0, |r| r.t_s);
@@ -236,7 +236,7 @@ fn lockstep(
     let mut tracks = Tracks::default();
     socket.set_read_timeout(Some(Duration::from_millis(20)))?;
     let mut buf = [0u8; 2048];
-    socket.send(&endpoint.hello())?;
+    send(socket, &endpoint.hello())?;
     let mut sent = Instant::now();
     let mut last_rx = Instant::now();
     let mut ticks = 0usize;
@@ -252,7 +252,7 @@ fn lockstep(
                 }
                 // Before the robot answers, keep knocking (the simulator starts on a packet).
                 if link.received == 0 {
-                    socket.send(&endpoint.hello())?;
+                    send(socket, &endpoint.hello())?;
                 }
                 continue;
             }
@@ -269,7 +269,7 @@ fn lockstep(
             sc.tracks_at(t, &mut tracks);
         }
         let answer = endpoint.answer(&buf[..n], &tracks, &command, None);
-        socket.send(&answer.bytes)?;
+        send(socket, &answer.bytes)?;
         sent = Instant::now();
         link.header(answer.header);
         if let Some(t) = answer.telemetry {
@@ -287,7 +287,7 @@ fn lockstep(
                 if let Ok(n) = socket.recv(&mut buf) {
                     link.received += 1;
                     let a = endpoint.answer(&buf[..n], &tracks, &command, None);
-                    let _ = socket.send(&a.bytes);
+                    let _ = send(socket, &a.bytes);
                 }
                 progress(1.0);
                 return Ok("duration");
@@ -339,7 +339,7 @@ fn realtime(
                         Err(_) => link.header(None),
                     }
                 }
-                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                Err(e) if is_timeout(&e) => break,
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => break,
                 Err(e) => return Err(e.into()),
             }
@@ -368,7 +368,7 @@ fn realtime(
                     ground_truth: None,
                 });
                 torque = o.torque;
-                socket.send(&command_packet(header.next_unsolicited(), &torque))?;
+                send(socket, &command_packet(header.next_unsolicited(), &torque))?;
                 push_sample(
                     &mut link.tick_latency_us,
                     received.elapsed().as_secs_f64() * 1e6,
@@ -385,7 +385,7 @@ fn realtime(
             }
             (None, _) => {
                 // The robot starts on our first packet: knock until it answers.
-                socket.send(&command_packet(header.next_unsolicited(), &torque))?;
+                send(socket, &command_packet(header.next_unsolicited(), &torque))?;
             }
         }
         next += period;
@@ -399,11 +399,28 @@ fn realtime(
     }
 }
 
+/// No datagram now: a timeout, or a signal (Ctrl-C) interrupting the wait. The loop then checks
+/// its stop flag and its link timeout.
 fn is_timeout(e: &std::io::Error) -> bool {
     matches!(
         e.kind(),
-        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
     )
+}
+
+/// Sends a datagram, retrying when a signal interrupts the call.
+fn send(socket: &UdpSocket, bytes: &[u8]) -> std::io::Result<()> {
+    loop {
+        match socket.send(bytes) {
+            Ok(_) => return Ok(()),
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            // Nobody listens (yet, or any more): the link timeout decides.
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(()),
+            Err(e) => return Err(e),
+        }
+    }
 }
 
 /// Packet sizes for `--help` texts.

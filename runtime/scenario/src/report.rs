@@ -430,8 +430,9 @@ type Chart<'a, 'b> =
 
 /// Writes `top_down.png`, `rho_input.png` and `velocity.png` into `dir` (created if missing) and
 /// returns their paths in that order; when records carry whole-body data (MuJoCo backend) also
-/// `torques.png`, `contact_forces.png`, `pelvis_estimate_position.png`,
-/// `pelvis_estimate_velocity.png` and `com_tracking.png`, in that order. Works for any log,
+/// `torques.png`, `contact_forces.png` and, when the log has a plant's truth,
+/// `pelvis_estimate_position.png`, `pelvis_estimate_velocity.png` and `com_tracking.png`, in
+/// that order. Works for any log,
 /// including an empty one.
 pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     ensure_font()?;
@@ -445,10 +446,18 @@ pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError
         plots.extend([
             ("torques.png", plot_torques as PlotFn),
             ("contact_forces.png", plot_contact_forces),
-            ("pelvis_estimate_position.png", plot_pelvis_position),
-            ("pelvis_estimate_velocity.png", plot_pelvis_velocity),
-            ("com_tracking.png", plot_com_tracking),
         ]);
+        // These compare with the plant's truth: nothing to compare without a plant.
+        if log.has_plant {
+            plots.extend([
+                (
+                    "pelvis_estimate_position.png",
+                    plot_pelvis_position as PlotFn,
+                ),
+                ("pelvis_estimate_velocity.png", plot_pelvis_velocity),
+                ("com_tracking.png", plot_com_tracking),
+            ]);
+        }
     }
     let mut written = Vec::with_capacity(plots.len());
     for (name, plot) in plots {

@@ -195,7 +195,7 @@ pub fn serve(
                         last_rx = Instant::now();
                     }
                     Ok(_) => report.rejected_packets += 1,
-                    Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                    Err(e) if is_timeout(&e) => break,
                     Err(e) => return Err(e.into()),
                 }
             }
@@ -336,10 +336,13 @@ fn valid(bytes: &[u8]) -> bool {
     decode_controller_packet(bytes).is_ok()
 }
 
+/// No datagram now: a timeout, or a signal (Ctrl-C) interrupting the wait.
 fn is_timeout(e: &std::io::Error) -> bool {
     matches!(
         e.kind(),
-        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+        std::io::ErrorKind::WouldBlock
+            | std::io::ErrorKind::TimedOut
+            | std::io::ErrorKind::Interrupted
     )
 }
 
