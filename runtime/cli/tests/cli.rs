@@ -466,6 +466,16 @@ robot_io = "ideal"
     ]);
     assert_no_panic(&control);
     assert!(control.status.success(), "{}", describe(&control));
+    // Never hang the suite on a server that got no packets: bounded wait, then kill.
+    let mut server = server;
+    let t0 = std::time::Instant::now();
+    while server.try_wait().expect("poll the server").is_none() {
+        if t0.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = server.kill();
+            panic!("the sim-server did not end: {}", describe(&control));
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     let server = server.wait_with_output().expect("the server exits");
     assert_no_panic(&server);
     assert!(server.status.success(), "{}", describe(&server));

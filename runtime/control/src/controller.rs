@@ -80,6 +80,8 @@ pub const GAIT_INITIATION_S: f64 = 0.3;
 pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
+/// Plan requests remembered while unanswered (real time can post before the last is answered).
+const IN_FLIGHT: usize = 4;
 /// Longest tick-to-tick interval the estimator and the step clock accept, s (a longer gap is
 /// a stalled loop; the clock does not jump).
 pub const MAX_TICK_DT_S: f64 = 0.01;
@@ -335,7 +337,13 @@ pub struct Controller {
     gait: Gait,
     rho: f64,
     segment: Option<Segment>,
-    pending: Option<Pending>,
+    /// Requests not yet answered, by `seq % IN_FLIGHT` (real time may post a new one before the
+    /// last is answered; a late answer is still adopted if it is the newest).
+    in_flight: [Option<Pending>; IN_FLIGHT],
+    /// The newest request posted and not yet answered.
+    latest: Option<u64>,
+    /// The newest request whose answer was adopted.
+    adopted_seq: u64,
     planner_lost: bool,
     /// Feet carrying load this tick: both while standing, the stance foot while stepping.
     stance: [bool; 2],
@@ -373,7 +381,9 @@ impl Controller {
             gait,
             rho: 0.0,
             segment: None,
-            pending: None,
+            in_flight: [None; IN_FLIGHT],
+            latest: None,
+            adopted_seq: 0,
             planner_lost: false,
             stance: [true, true],
             swing: None,
@@ -566,7 +576,7 @@ impl Controller {
             // stance foot, continues; the next MPC tick starts the next step.
             let paused = self.overdue_since.is_some() || self.landed_early.is_some();
             let due = tick.is_multiple_of(MPC_EVERY_TICKS) && !paused;
-            if (due || (self.segment.is_none() && self.pending.is_none()) || self.replan)
+            if (due || (self.segment.is_none() && self.latest.is_none()) || self.replan)
                 && !self.planner_lost
             {
                 self.replan = false;
@@ -709,7 +719,8 @@ impl Controller {
             MpcSchedule::Lockstep { latency_ticks } => u64::from(latency_ticks.max(1)),
             MpcSchedule::Realtime => 1,
         };
-        self.pending = Some(Pending {
+        self.latest = Some(seq);
+        self.in_flight[(seq % IN_FLIGHT as u64) as usize] = Some(Pending {
             seq,
             t_request_s: t_s,
             due_tick: tick + latency,
@@ -720,8 +731,9 @@ impl Controller {
         });
     }
 
-    /// Adopts the pending plan when its time has come: returns its telemetry, the switch it made
-    /// and how long the tick waited for it.
+    /// Adopts a plan when its time has come (lockstep: the newest request's due tick; real time:
+    /// any newer answer as it arrives): returns its telemetry, the switch it made and how long
+    /// the tick waited for it.
     fn adopt_plan(
         &mut self,
         t_s: f64,
@@ -729,20 +741,22 @@ impl Controller {
         q: &[f64; NQ],
         v: &[f64; NV],
     ) -> (Option<MpcTelemetry>, Option<Switch>, f64) {
-        let Some(p) = self.pending else {
+        let Some(latest) = self.latest else {
             return (None, None, 0.0);
         };
         let mut waited_us = 0.0;
         let mut late = false;
         let response: MpcResponse = match self.config.mpc_schedule {
             MpcSchedule::Lockstep { .. } => {
-                if tick < p.due_tick {
+                let due = self.in_flight[(latest % IN_FLIGHT as u64) as usize]
+                    .is_none_or(|p| tick >= p.due_tick);
+                if !due {
                     return (None, None, 0.0);
                 }
                 let t0 = Instant::now();
-                match self.mpc.poll().filter(|r| r.seq >= p.seq) {
+                match self.mpc.poll().filter(|r| r.seq >= latest) {
                     Some(r) => r,
-                    None => match self.mpc.wait_for(p.seq) {
+                    None => match self.mpc.wait_for(latest) {
                         Ok(r) => {
                             late = true;
                             waited_us = t0.elapsed().as_secs_f64() * 1e6;
@@ -750,18 +764,37 @@ impl Controller {
                         }
                         Err(PlannerGone) => {
                             self.planner_lost = true;
-                            self.pending = None;
+                            self.latest = None;
                             return (None, None, 0.0);
                         }
                     },
                 }
             }
-            MpcSchedule::Realtime => match self.mpc.poll().filter(|r| r.seq >= p.seq) {
-                Some(r) => r,
-                None => return (None, None, 0.0),
+            MpcSchedule::Realtime => match self.mpc.poll() {
+                Some(r) if r.seq > self.adopted_seq => r,
+                _ => {
+                    if !self.mpc.is_alive() {
+                        self.planner_lost = true;
+                        self.latest = None;
+                    }
+                    return (None, None, 0.0);
+                }
             },
         };
-        self.pending = None;
+        // The request this answers (an answer older than the ring holds is dropped).
+        let slot = (response.seq % IN_FLIGHT as u64) as usize;
+        let Some(p) = self.in_flight[slot].filter(|p| p.seq == response.seq) else {
+            return (None, None, waited_us);
+        };
+        self.adopted_seq = response.seq;
+        for f in &mut self.in_flight {
+            if f.is_some_and(|x| x.seq <= response.seq) {
+                *f = None;
+            }
+        }
+        if response.seq >= latest {
+            self.latest = None;
+        }
         let Some(out) = response.output else {
             return (None, None, waited_us);
         };

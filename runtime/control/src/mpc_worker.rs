@@ -122,6 +122,11 @@ impl MpcWorker {
         self.responses.update().then(|| *self.responses.read())
     }
 
+    /// Whether the planner thread still runs.
+    pub fn is_alive(&self) -> bool {
+        self.thread.as_ref().is_some_and(|t| !t.is_finished())
+    }
+
     /// Waits for the answer to request `seq` (or a later one). Only for deterministic
     /// (lockstep) schedules: a real-time tick polls instead.
     pub fn wait_for(&mut self, seq: u64) -> Result<MpcResponse, PlannerGone> {

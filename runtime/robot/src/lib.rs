@@ -22,7 +22,7 @@ use cassie_control::{
     Controller, LockstepEndpoint, MpcSchedule, StateSource, Telemetry, TickInput, Tracks,
 };
 use cassie_scenario::Scenario;
-use cassie_scenario::log::Recorder;
+use cassie_scenario::record::Recorder;
 use cassie_scenario::report::{Outputs, ReportError, write_outputs};
 use cassie_scenario::summary::{
     Event, EventKind, Latency, LinkSummary, RunResult, Summary, summarize,
@@ -38,6 +38,9 @@ pub const ROBOT_ADDR: &str = "10.10.10.3:25000";
 pub const DEFAULT_BIND: &str = "0.0.0.0:25001";
 /// Zero-torque packets sent before exiting.
 pub const GOODBYE_PACKETS: usize = 20;
+/// Until the robot first answers, the controller keeps knocking at least this long (a simulator
+/// may still be loading its model), whatever the link timeout.
+pub const FIRST_ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// How to run.
 #[derive(Debug, Clone)]
@@ -247,7 +250,12 @@ fn lockstep(
         let n = match socket.recv(&mut buf) {
             Ok(n) => n,
             Err(e) if is_timeout(&e) || e.kind() == std::io::ErrorKind::ConnectionRefused => {
-                if last_rx.elapsed() > opts.link_timeout {
+                let limit = if link.received == 0 {
+                    opts.link_timeout.max(FIRST_ANSWER_TIMEOUT)
+                } else {
+                    opts.link_timeout
+                };
+                if last_rx.elapsed() > limit {
                     return Ok("link_lost");
                 }
                 // Before the robot answers, keep knocking (the simulator starts on a packet).
@@ -345,9 +353,12 @@ fn realtime(
             }
         }
         let now = Instant::now();
-        if last_rx.elapsed() > opts.link_timeout
-            && (t0.is_some() || start.elapsed() > opts.link_timeout)
-        {
+        let silent = if t0.is_some() {
+            last_rx.elapsed() > opts.link_timeout
+        } else {
+            start.elapsed() > opts.link_timeout.max(FIRST_ANSWER_TIMEOUT)
+        };
+        if silent {
             return Ok("link_lost");
         }
         match (&robot_packet, t0) {

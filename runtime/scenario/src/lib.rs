@@ -8,8 +8,10 @@
 //! controller run against a robot over UDP. [`sweep`] names the variants of a robustness sweep.
 
 pub mod log;
+pub mod record;
 pub mod report;
 pub mod scenario;
+pub mod stats;
 pub mod summary;
 pub mod sweep;
 

@@ -5,7 +5,8 @@
 //! S2 avoided by stepping; `OK_no_obstacle` for runs without obstacles.
 
 use crate::log::{Mode, RunLog};
-use crate::report::{SolveStats, percentile_nearest_rank};
+pub use crate::stats::Latency;
+use crate::stats::{SolveStats, percentile_nearest_rank};
 pub use cassie_control::planner::{SolveRecord, Switch};
 use serde::{Serialize, Serializer};
 
@@ -219,36 +220,6 @@ pub struct WholeBodySummary {
     /// Why the run ended early, if it did (fall detector).
     pub fall: Option<String>,
     pub touchdowns: TouchdownCounts,
-}
-
-/// A latency distribution, microseconds (nearest-rank percentiles).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Latency {
-    pub count: usize,
-    pub median_us: f64,
-    pub p99_us: f64,
-    pub p999_us: f64,
-    pub max_us: f64,
-    /// Samples above `deadline_us`.
-    pub deadline_us: f64,
-    pub over_deadline: usize,
-}
-
-impl Latency {
-    /// The distribution of `samples` (non-finite ones ignored) against a deadline.
-    pub fn of(samples: impl IntoIterator<Item = f64>, deadline_us: f64) -> Latency {
-        let mut v: Vec<f64> = samples.into_iter().filter(|x| x.is_finite()).collect();
-        v.sort_by(f64::total_cmp);
-        Latency {
-            count: v.len(),
-            median_us: percentile_nearest_rank(&v, 50.0),
-            p99_us: percentile_nearest_rank(&v, 99.0),
-            p999_us: percentile_nearest_rank(&v, 99.9),
-            max_us: v.last().copied().unwrap_or(0.0),
-            deadline_us,
-            over_deadline: v.iter().filter(|&&x| x > deadline_us).count(),
-        }
-    }
 }
 
 /// Start transient excluded from the whole-body tracking statistics.

@@ -3,6 +3,7 @@
 //! plants, and the UDP simulator server that serves MuJoCo Cassie the way Agility's simulator
 //! does.
 
+pub mod backend;
 pub mod lipm;
 pub mod mujoco_sim;
 pub mod robot_io;
@@ -10,4 +11,5 @@ pub mod run;
 pub mod server;
 pub mod whole_body;
 
-pub use run::{RunError, simulate, simulate_with_snapshot, summarize, write_outputs};
+pub use backend::RunError;
+pub use run::{simulate, simulate_with_snapshot, summarize, write_outputs};

@@ -4,10 +4,10 @@
 //! each 1 ms tick), unlike the MPC's forward-Euler model at dt = 0.1 s, so model mismatch is
 //! real. The MPC runs at 200 Hz on the measured (here: exact) state.
 
-use crate::run::{Backend, RunError, World};
+use crate::backend::{Backend, RunError, World};
 use cassie_control::planner::SUPPORT_HALF_EXTENT_M;
 use cassie_control::{Mode, Planner, PlannerOutput};
-use cassie_scenario::log::Recorder;
+use cassie_scenario::record::Recorder;
 use cassie_scenario::summary::{Event, EventKind, RunResult};
 use cassie_scenario::{Scenario, ScenarioError};
 
@@ -61,7 +61,7 @@ pub fn run_with(
     progress: impl FnMut(f64),
 ) -> Result<RunResult, RunError> {
     let mut b = LipmBackend::new(planner);
-    Ok(crate::run::run_loop(sc, &mut b, true, progress)?.finish(None))
+    Ok(crate::backend::run_loop(sc, &mut b, true, progress)?.finish(None))
 }
 
 /// The reduced-order plant driven by the planner alone (no whole-body controller).

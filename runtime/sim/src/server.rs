@@ -14,13 +14,13 @@
 //! (the controller's 1 kHz ticks) and ends at `duration_s` of simulated time, on a fall, or when
 //! `stop` is set (Ctrl-C).
 
+use crate::backend::RunError;
 use crate::mujoco_sim::{Marker, RenderView, default_scene_path};
 use crate::robot_io::RobotIo;
-use crate::run::RunError;
 use crate::whole_body::{CassiePlant, fall_event};
 use cassie_abi::{CONTROLLER_PACKET_LEN, decode_controller_packet};
 use cassie_scenario::Scenario;
-use cassie_scenario::log::Recorder;
+use cassie_scenario::record::Recorder;
 use cassie_scenario::summary::RunResult;
 use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
@@ -117,18 +117,19 @@ pub fn serve(
         .map_err(|e| RunError::Scenario(e.into()))?,
     };
     sc.mujoco.robot_io = opts.robot_io;
-    let model = opts
-        .model
-        .clone()
-        .or_else(|| sc.mujoco.model.as_ref().map(PathBuf::from))
-        .unwrap_or_else(default_scene_path);
-    let mut plant = CassiePlant::with_model(&model, &sc)?;
     let socket = UdpSocket::bind(opts.bind).map_err(|source| ServerError::Bind {
         addr: opts.bind,
         source,
     })?;
     socket.set_read_timeout(Some(Duration::from_millis(50)))?;
     on_event(ServerEvent::Listening(socket.local_addr()?));
+    let model = opts
+        .model
+        .clone()
+        .or_else(|| sc.mujoco.model.as_ref().map(PathBuf::from))
+        .unwrap_or_else(default_scene_path);
+    let mut plant = CassiePlant::with_model(&model, &sc)?;
+
     let max_packets = opts
         .duration_s
         .map(|d| (d / cassie_control::controller::CONTROL_DT_S).round() as u64 * 2);

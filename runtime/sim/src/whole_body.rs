@@ -8,16 +8,16 @@
 //! are the same simulation. In process the controller is the control core's
 //! [`LockstepEndpoint`], handed the packet bytes directly: per tick two packet exchanges.
 
+use crate::backend::{Backend, RunError, World};
 use crate::mujoco_sim::{CassieSim, Fall, FallKind, Marker, RenderView, default_scene_path};
 use crate::robot_io::{CassieRobot, RobotError};
-use crate::run::{Backend, RunError, World};
 use cassie_abi::{CONTROLLER_PACKET_LEN, ROBOT_PACKET_LEN};
 use cassie_control::endpoint::PACKETS_PER_TICK;
 use cassie_control::estimator::pelvis_pose;
 use cassie_control::{Controller, LockstepEndpoint, MpcSchedule, StateSource};
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_scenario::Scenario;
-use cassie_scenario::log::{Recorder, Truth, WholeBodyTruth};
+use cassie_scenario::record::{Recorder, Truth, WholeBodyTruth};
 use cassie_scenario::summary::{Event, EventKind};
 use std::path::{Path, PathBuf};
 
