@@ -81,13 +81,7 @@ impl HeaderTracker {
     /// Takes a received header: returns the header of the reply and the link information.
     pub fn on_receive(&mut self, incoming: Header) -> (Header, HeaderInfo) {
         self.seq_out = self.seq_out.wrapping_add(1);
-        let info = HeaderInfo {
-            delay: self.seq_out.wrapping_sub(incoming.ack),
-            seq_diff: incoming.seq.wrapping_sub(self.last_in),
-            first: !self.received,
-        };
-        self.last_in = incoming.seq;
-        self.received = true;
+        let info = self.observe(incoming);
         (
             Header {
                 seq: self.seq_out,
