@@ -184,7 +184,12 @@ fn stands_10_s_over_udp() {
     assert_eq!(s.judged_on, "controller");
     assert_eq!(s.state_source, "estimated");
     let link = s.link.as_ref().expect("link");
-    assert_eq!(link.packets_received, 20_000);
+    assert_eq!(
+        link.packets_received - link.packets_stale,
+        20_000,
+        "{link:?}"
+    );
+    assert_eq!(link.packets_retransmitted, 0, "nothing is lost on loopback");
     assert_eq!(link.tick_latency.count, 10_000);
 }
 

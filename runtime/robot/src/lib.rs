@@ -16,7 +16,7 @@
 
 pub mod cli;
 
-use cassie_abi::{CONTROLLER_PACKET_LEN, HeaderTracker, ROBOT_PACKET_LEN, decode_robot_packet};
+use cassie_abi::{HeaderTracker, decode_robot_packet};
 use cassie_control::endpoint::command_packet;
 use cassie_control::{
     Controller, LockstepEndpoint, MpcSchedule, StateSource, Telemetry, TickInput, Tracks,
@@ -38,6 +38,8 @@ pub const ROBOT_ADDR: &str = "10.10.10.3:25000";
 pub const DEFAULT_BIND: &str = "0.0.0.0:25001";
 /// Zero-torque packets sent before exiting.
 pub const GOODBYE_PACKETS: usize = 20;
+/// Lockstep: after this long without an answer the last packet is sent again, milliseconds.
+pub const RETRANSMIT_MS: u64 = 20;
 /// Until the robot first answers, the controller keeps knocking at least this long (a simulator
 /// may still be loading its model), whatever the link timeout.
 pub const FIRST_ANSWER_TIMEOUT: Duration = Duration::from_secs(10);
@@ -122,20 +124,21 @@ pub fn run(
     let end = if opts.realtime {
         realtime(
             sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
-        )?
+        )
     } else {
         lockstep(
             sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
-        )?
+        )
     };
-    let mut rec = Recorder::new(sc, n_ticks, false);
-    for t in &ticks {
-        rec.push_telemetry(t, None);
-    }
-    // Leave the robot with zero torque.
+    // Leave the robot with zero torque, first thing, whatever ended the loop.
     let mut h = HeaderTracker::new();
     for _ in 0..GOODBYE_PACKETS {
         let _ = send(&socket, &command_packet(h.next_unsolicited(), &[0.0; 10]));
+    }
+    let end = end?;
+    let mut rec = Recorder::new(sc, n_ticks, false);
+    for t in &ticks {
+        rec.push_telemetry(t, None);
     }
     if end == "link_lost" {
         let t_s = rec.records().last().map_or(0.0, |r| r.t_s);
@@ -161,6 +164,10 @@ pub fn run(
 struct Link {
     received: u64,
     rejected: u64,
+    /// Lockstep: robot packets answering an earlier packet than our last (dropped), and our
+    /// packets sent again after a silence.
+    stale: u64,
+    retransmitted: u64,
     missed: u64,
     max_delay: u8,
     tick_latency_us: Vec<f64>,
@@ -173,6 +180,8 @@ impl Link {
         Link {
             received: 0,
             rejected: 0,
+            stale: 0,
+            retransmitted: 0,
             missed: 0,
             max_delay: 0,
             tick_latency_us: Vec::with_capacity(n_ticks + 1),
@@ -204,6 +213,8 @@ impl Link {
             packets_received: self.received,
             packets_rejected: self.rejected,
             packets_missed: self.missed,
+            packets_stale: self.stale,
+            packets_retransmitted: self.retransmitted,
             max_header_delay: self.max_delay,
             tick_latency: Latency::of(self.tick_latency_us.iter().copied(), 1000.0),
             round_trip: Latency::of(self.round_trip_us.iter().copied(), 1000.0),
@@ -237,9 +248,13 @@ fn lockstep(
     let mut endpoint = LockstepEndpoint::new(controller);
     let command = sc.control_command();
     let mut tracks = Tracks::default();
-    socket.set_read_timeout(Some(Duration::from_millis(20)))?;
+    socket.set_read_timeout(Some(Duration::from_millis(RETRANSMIT_MS)))?;
     let mut buf = [0u8; 2048];
-    send(socket, &endpoint.hello())?;
+    // The packet the robot owes an answer to. Knocking and retransmission repeat it byte for
+    // byte (same sequence number): the simulator server answers a repeat with its last reply and
+    // takes no step, so lockstep stays one step per packet.
+    let mut last_sent = endpoint.hello();
+    send(socket, &last_sent)?;
     let mut sent = Instant::now();
     let mut last_rx = Instant::now();
     let mut ticks = 0usize;
@@ -258,9 +273,11 @@ fn lockstep(
                 if last_rx.elapsed() > limit {
                     return Ok("link_lost");
                 }
-                // Before the robot answers, keep knocking (the simulator starts on a packet).
-                if link.received == 0 {
-                    send(socket, &endpoint.hello())?;
+                // Knock until the robot answers (the simulator starts on a packet); later, a
+                // silence means our packet or its answer was lost: say it again.
+                send(socket, &last_sent)?;
+                if link.received > 0 {
+                    link.retransmitted += 1;
                 }
                 continue;
             }
@@ -269,6 +286,12 @@ fn lockstep(
         let received = Instant::now();
         last_rx = received;
         link.received += 1;
+        // Only the answer to our last packet counts: another is a repeat of an earlier answer
+        // (to a knock, or to a retransmission).
+        if n >= 2 && buf[1] != last_sent[0] {
+            link.stale += 1;
+            continue;
+        }
         push_sample(
             &mut link.round_trip_us,
             received.duration_since(sent).as_secs_f64() * 1e6,
@@ -277,7 +300,8 @@ fn lockstep(
             sc.tracks_at(t, &mut tracks);
         }
         let answer = endpoint.answer(&buf[..n], &tracks, &command, None);
-        send(socket, &answer.bytes)?;
+        last_sent = answer.bytes;
+        send(socket, &last_sent)?;
         sent = Instant::now();
         link.header(answer.header);
         if let Some(t) = answer.telemetry {
@@ -433,6 +457,3 @@ fn send(socket: &UdpSocket, bytes: &[u8]) -> std::io::Result<()> {
         }
     }
 }
-
-/// Packet sizes for `--help` texts.
-pub const PACKET_SIZES: (usize, usize) = (ROBOT_PACKET_LEN, CONTROLLER_PACKET_LEN);

@@ -91,7 +91,14 @@ fn a_lockstep_run_writes_its_logs_and_summary() {
     assert!(out.status.success(), "{}", describe(&out));
     let report = server.join().unwrap();
     assert_eq!(report.end, EndReason::Duration);
-    assert_eq!(report.valid_packets, 2000, "one controller packet per step");
+    // One step per controller packet; knocks before the server started are repeats of the
+    // first packet (answered again, no step).
+    assert_eq!(report.steps, 2000);
+    assert_eq!(
+        report.valid_packets - report.duplicate_packets,
+        2000,
+        "one controller packet per step"
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("ended: duration"), "{stdout}");
     for f in ["log.csv", "timing.csv", "summary.json"] {
@@ -108,7 +115,10 @@ fn a_lockstep_run_writes_its_logs_and_summary() {
     assert_eq!(s["outcome"], "OK_no_obstacle", "{s}");
     assert_eq!(s["judged_on"], "controller");
     assert_eq!(s["link"]["mode"], "lockstep");
-    assert_eq!(s["link"]["packets_received"], 2000);
+    // Every robot packet answered once; repeats of the first answer (to knocks) are dropped.
+    let received = s["link"]["packets_received"].as_u64().unwrap();
+    let stale = s["link"]["packets_stale"].as_u64().unwrap();
+    assert_eq!(received - stale, 2000, "{}", s["link"]);
     assert!(s["link"]["tick_latency"]["median_us"].as_f64().unwrap() > 0.0);
 }
 
@@ -206,4 +216,67 @@ fn ground_truth_and_a_silent_robot_are_clear_errors() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
         assert!(!String::from_utf8_lossy(&out.stderr).contains("panicked"));
     }
+}
+
+/// A lost packet in lockstep is not a deadlock: a robot that swallows one controller packet gets
+/// it again 20 ms later (the same bytes), and the run goes on to its end. The robot here is a
+/// stand-in that answers with a fixed, valid `cassie_out_t` (the controller's state is nonsense,
+/// the link is what is tested).
+#[test]
+fn a_lost_packet_is_sent_again_and_lockstep_goes_on() {
+    use cassie_abi::{CassieOut, Header, decode_controller_packet, encode_robot_packet};
+    let dir = temp_dir("retransmit");
+    let scenario = dir.join("stand.toml");
+    std::fs::write(
+        &scenario,
+        STAND.replace("duration_s = 1.0", "duration_s = 0.2"),
+    )
+    .unwrap();
+    let robot = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let addr = robot.local_addr().unwrap();
+    // The stand-in ends 1 s after the controller has gone quiet.
+    robot
+        .set_read_timeout(Some(Duration::from_secs(1)))
+        .unwrap();
+    let fake = std::thread::spawn(move || {
+        let mut out = CassieOut::default();
+        out.pelvis.vector_nav.orientation = [1.0, 0.0, 0.0, 0.0];
+        for leg in out.legs_mut() {
+            for d in leg.drives_mut() {
+                d.torque_limit = 100.0;
+            }
+        }
+        let (mut buf, mut seq, mut answered, mut swallowed) = ([0u8; 128], 0u8, 0u32, None);
+        while let Ok((n, from)) = robot.recv_from(&mut buf) {
+            let Ok((h, _)) = decode_controller_packet(&buf[..n]) else {
+                continue;
+            };
+            if answered == 100 && swallowed.is_none() {
+                swallowed = Some(h.seq); // "lost"
+                continue;
+            }
+            seq = seq.wrapping_add(1);
+            let p = encode_robot_packet(Header { seq, ack: h.seq }, &out).unwrap();
+            let _ = robot.send_to(&p, from);
+            answered += 1;
+        }
+        (answered, swallowed)
+    });
+    let out = control(&scenario, addr, &dir.join("out"), &["--no-plots"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", describe(&out));
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("out/summary.json")).unwrap()).unwrap();
+    assert_eq!(s["link"]["end"], "duration", "{}", s["link"]);
+    assert!(
+        s["link"]["packets_retransmitted"].as_u64().unwrap() >= 1,
+        "{}",
+        s["link"]
+    );
+    let (answered, swallowed) = fake.join().unwrap();
+    assert!(swallowed.is_some());
+    assert!(answered >= 400, "the robot answered {answered} packets");
+    let log = std::fs::read_to_string(dir.join("out/log.csv")).unwrap();
+    assert_eq!(log.lines().count(), 1 + 200);
 }

@@ -177,6 +177,10 @@ pub struct LinkSummary {
     pub packets_rejected: u64,
     /// Robot packets missed, from the headers' sequence numbers.
     pub packets_missed: u64,
+    /// Lockstep: robot packets that answered an earlier packet than the last sent (repeats,
+    /// dropped) and packets sent again after 20 ms of silence.
+    pub packets_stale: u64,
+    pub packets_retransmitted: u64,
     pub max_header_delay: u8,
     /// Packet received -> reply sent, on control ticks, microseconds.
     pub tick_latency: Latency,

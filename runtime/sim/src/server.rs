@@ -18,7 +18,7 @@ use crate::backend::RunError;
 use crate::mujoco_sim::{Marker, RenderView, default_scene_path};
 use crate::robot_io::RobotIo;
 use crate::whole_body::{CassiePlant, fall_event};
-use cassie_abi::{CONTROLLER_PACKET_LEN, decode_controller_packet};
+use cassie_abi::{CONTROLLER_PACKET_LEN, ROBOT_PACKET_LEN, decode_controller_packet};
 use cassie_scenario::Scenario;
 use cassie_scenario::record::Recorder;
 use cassie_scenario::summary::RunResult;
@@ -79,6 +79,9 @@ pub struct ServerReport {
     /// Datagrams received that were valid controller packets / that were not.
     pub valid_packets: u64,
     pub rejected_packets: u64,
+    /// Lockstep: packets that repeated the last one's sequence number (answered with the last
+    /// reply, no step).
+    pub duplicate_packets: u64,
     /// Real time: cycles that started late by more than one cycle, and cycles run with the
     /// input zeroed by the timeout.
     pub late_cycles: u64,
@@ -141,6 +144,7 @@ pub fn serve(
         steps: 0,
         valid_packets: 0,
         rejected_packets: 0,
+        duplicate_packets: 0,
         late_cycles: 0,
         timed_out_cycles: 0,
         result: Recorder::new(&sc, 0, true).finish(None),
@@ -167,6 +171,7 @@ pub fn serve(
     };
     on_event(ServerEvent::Started(peer));
     let mut pending: Option<Vec<u8>> = Some(first);
+    let mut last_reply: Option<[u8; ROBOT_PACKET_LEN]> = None;
     let mut snapshot = Snapshot {
         at: opts.snapshot.clone(),
         obstacles: sc.obstacles.clone(),
@@ -210,6 +215,7 @@ pub fn serve(
                 &mut rec,
                 &socket,
                 peer,
+                &mut last_reply,
             )?;
             snapshot.take(&mut plant);
             match end {
@@ -229,9 +235,30 @@ pub fn serve(
             }
         }
     } else {
+        // The sequence number of the last packet stepped on: a packet carrying it again is the
+        // controller repeating itself (knocking before the server had started, or retransmitting
+        // after a lost reply). It gets the last reply again and no step, so lockstep keeps one
+        // step per controller packet whatever the start-up timing or a loss.
+        let mut last_seq: Option<u8> = None;
         loop {
             if let Some(p) = pending.take() {
-                let end = step(&mut plant, Some(&p), &mut rec, &socket, peer)?;
+                let seq = decode_controller_packet(&p).ok().map(|(h, _)| h.seq);
+                if seq.is_some() && seq == last_seq {
+                    report.duplicate_packets += 1;
+                    if let Some(r) = &last_reply {
+                        let _ = socket.send_to(r, peer);
+                    }
+                    continue;
+                }
+                last_seq = seq.or(last_seq);
+                let end = step(
+                    &mut plant,
+                    Some(&p),
+                    &mut rec,
+                    &socket,
+                    peer,
+                    &mut last_reply,
+                )?;
                 snapshot.take(&mut plant);
                 if let Some(e) = end {
                     break e;
@@ -276,6 +303,7 @@ fn step(
     rec: &mut Recorder,
     socket: &UdpSocket,
     peer: SocketAddr,
+    last_reply: &mut Option<[u8; ROBOT_PACKET_LEN]>,
 ) -> Result<Option<EndReason>, ServerError> {
     let t_s = plant.next_time();
     let p = match plant.on_packet(packet) {
@@ -292,6 +320,7 @@ fn step(
     };
     // A controller that has gone away is not an error of the simulator.
     let _ = socket.send_to(&p.bytes, peer);
+    *last_reply = Some(p.bytes);
     if let Some(truth) = p.truth {
         rec.push_plant(t_s, truth);
     }
@@ -367,6 +396,7 @@ pub struct ServerSummary {
     pub simulated_s: f64,
     pub valid_packets: u64,
     pub rejected_packets: u64,
+    pub duplicate_packets: u64,
     pub late_cycles: u64,
     pub timed_out_cycles: u64,
     /// The fall detector's finding, if the robot fell.
@@ -391,6 +421,7 @@ impl ServerSummary {
             simulated_s: r.steps as f64 * 0.0005,
             valid_packets: r.valid_packets,
             rejected_packets: r.rejected_packets,
+            duplicate_packets: r.duplicate_packets,
             late_cycles: r.late_cycles,
             timed_out_cycles: r.timed_out_cycles,
             fall: r.result.events.iter().find_map(|e| match e.kind {
