@@ -292,10 +292,13 @@ fn lockstep(
             link.stale += 1;
             continue;
         }
-        push_sample(
-            &mut link.round_trip_us,
-            received.duration_since(sent).as_secs_f64() * 1e6,
-        );
+        // The first answer's wait is the robot's start-up, not a round trip.
+        if endpoint.packets() > 0 {
+            push_sample(
+                &mut link.round_trip_us,
+                received.duration_since(sent).as_secs_f64() * 1e6,
+            );
+        }
         if let Some(t) = endpoint.next_tick_time() {
             sc.tracks_at(t, &mut tracks);
         }
