@@ -756,13 +756,14 @@ fn demo_over_udp(root: &Path) -> Result<(), Error> {
     let mut server = Command::new(target.join("cassie-avoid"))
         .current_dir(root)
         .args(["sim-server", "--bind", &robot, "--robot-io", "ideal"])
+        // 3.9 s: the obstacle at its closest, just before it vanishes at 4 s.
         .args([
             "--scenario",
             scenario,
             "--duration-s",
             "8",
             "--robot-image",
-            "4.0",
+            "3.9",
         ])
         .arg("--out")
         .arg(out.join("server"))

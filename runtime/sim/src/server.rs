@@ -341,14 +341,16 @@ struct Snapshot {
 impl Snapshot {
     fn take(&mut self, plant: &mut CassiePlant) {
         let t_s = plant.next_time();
-        let Some((at, path)) = self.at.as_ref().filter(|(at, _)| t_s >= *at) else {
+        let Some((_, path)) = self.at.as_ref().filter(|(at, _)| t_s >= *at) else {
             return;
         };
+        // The obstacles where they are at the state rendered (its time, not the one asked for).
+        let now = plant.robot().sim().time();
         let markers: Vec<Marker> = self
             .obstacles
             .iter()
-            .filter(|o| o.present_at(*at))
-            .flat_map(|o| Marker::obstacle(o.centre_at(*at), o.radius_m, o.danger_radius_m))
+            .filter(|o| o.present_at(now))
+            .flat_map(|o| Marker::obstacle(o.centre_at(now), o.radius_m, o.danger_radius_m))
             .collect();
         self.image = Some(
             plant
