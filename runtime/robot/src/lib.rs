@@ -123,11 +123,11 @@ pub fn run(
     let mut ticks: Vec<Telemetry> = Vec::with_capacity(n_ticks);
     let end = if opts.realtime {
         realtime(
-            sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
+            sc, controller, &socket, opts, stop, n_ticks, &mut ticks, &mut link, progress,
         )
     } else {
         lockstep(
-            sc, controller, &socket, opts, stop, &mut ticks, &mut link, progress,
+            sc, controller, &socket, opts, stop, n_ticks, &mut ticks, &mut link, progress,
         )
     };
     // Leave the robot with zero torque, first thing, whatever ended the loop.
@@ -240,11 +240,11 @@ fn lockstep(
     socket: &UdpSocket,
     opts: &ControlOptions,
     stop: &AtomicBool,
+    n_ticks: usize,
     log: &mut Vec<Telemetry>,
     link: &mut Link,
     mut progress: impl FnMut(f64),
 ) -> Result<&'static str, ControlError> {
-    let n_ticks = log.capacity();
     let mut endpoint = LockstepEndpoint::new(controller);
     let command = sc.control_command();
     let mut tracks = Tracks::default();
@@ -338,11 +338,11 @@ fn realtime(
     socket: &UdpSocket,
     opts: &ControlOptions,
     stop: &AtomicBool,
+    n_ticks: usize,
     log: &mut Vec<Telemetry>,
     link: &mut Link,
     mut progress: impl FnMut(f64),
 ) -> Result<&'static str, ControlError> {
-    let n_ticks = log.capacity();
     let command = sc.control_command();
     let mut tracks = Tracks::default();
     let mut header = HeaderTracker::new();

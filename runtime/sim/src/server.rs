@@ -15,9 +15,9 @@
 //! `stop` is set (Ctrl-C).
 
 use crate::backend::RunError;
-use crate::mujoco_sim::{Marker, RenderView, default_scene_path};
+use crate::mujoco_sim::{RenderView, default_scene_path};
 use crate::robot_io::RobotIo;
-use crate::whole_body::{CassiePlant, fall_event};
+use crate::whole_body::{CassiePlant, diverged, fall_event, obstacle_markers};
 use cassie_abi::{CONTROLLER_PACKET_LEN, ROBOT_PACKET_LEN, decode_controller_packet};
 use cassie_scenario::Scenario;
 use cassie_scenario::record::Recorder;
@@ -309,12 +309,7 @@ fn step(
     let p = match plant.on_packet(packet) {
         Ok(p) => p,
         Err(_) => {
-            rec.event(cassie_scenario::summary::Event {
-                t_s,
-                kind: cassie_scenario::summary::EventKind::Fall {
-                    what: "the simulation diverged",
-                },
-            });
+            rec.event(diverged(t_s));
             return Ok(Some(EndReason::Fall));
         }
     };
@@ -346,12 +341,7 @@ impl Snapshot {
         };
         // The obstacles where they are at the state rendered (its time, not the one asked for).
         let now = plant.robot().sim().time();
-        let markers: Vec<Marker> = self
-            .obstacles
-            .iter()
-            .filter(|o| o.present_at(now))
-            .flat_map(|o| Marker::obstacle(o.centre_at(now), o.radius_m, o.danger_radius_m))
-            .collect();
+        let markers = obstacle_markers(&self.obstacles, now);
         self.image = Some(
             plant
                 .robot_mut()

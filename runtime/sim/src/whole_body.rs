@@ -162,6 +162,26 @@ pub fn fall_event(fall: &Fall) -> Event {
     }
 }
 
+/// The simulation diverged at `t_s` (a state that cannot be sent): a fall.
+pub fn diverged(t_s: f64) -> Event {
+    fall_event(&Fall {
+        t_s,
+        kind: FallKind::Diverged,
+    })
+}
+
+/// The obstacles present at `t_s`, where they are then, as markers for a robot image.
+pub fn obstacle_markers(
+    obstacles: &[cassie_scenario::scenario::Obstacle],
+    t_s: f64,
+) -> Vec<Marker> {
+    obstacles
+        .iter()
+        .filter(|o| o.present_at(t_s))
+        .flat_map(|o| Marker::obstacle(o.centre_at(t_s), o.radius_m, o.danger_radius_m))
+        .collect()
+}
+
 /// The in-process MuJoCo run: the plant and the controller's lockstep endpoint, bytes between.
 pub struct CassieBackend {
     plant: CassiePlant,
@@ -207,12 +227,7 @@ impl Backend for CassieBackend {
             let p = match self.plant.on_packet(Some(&self.reply)) {
                 Ok(p) => p,
                 Err(RobotError::Encode(_)) => {
-                    rec.event(Event {
-                        t_s,
-                        kind: EventKind::Fall {
-                            what: "the simulation diverged",
-                        },
-                    });
+                    rec.event(diverged(t_s));
                     return Ok(false);
                 }
             };
@@ -236,12 +251,7 @@ impl Backend for CassieBackend {
             && self.robot_image.is_none()
             && t_s + self.control_dt_s() >= at.min(self.duration_s - self.control_dt_s())
         {
-            let markers: Vec<Marker> = self
-                .obstacles
-                .iter()
-                .filter(|o| o.present_at(t_s))
-                .flat_map(|o| Marker::obstacle(o.centre_at(t_s), o.radius_m, o.danger_radius_m))
-                .collect();
+            let markers = obstacle_markers(&self.obstacles, t_s);
             self.robot_image = Some(
                 self.plant
                     .robot_mut()
