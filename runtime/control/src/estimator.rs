@@ -132,6 +132,12 @@ pub struct EstimatorParams {
     /// Leg-kinematics velocity measurement, m/s: joint-rate noise plus spring (shin/heel)
     /// vibration and foot rocking, which the static-foot assumption ignores. 0.05 m/s.
     pub vel_std: f64,
+    /// Horizontal leg-kinematics position / velocity measurement of a foot with only one point
+    /// on the ground (rocking onto its heel or toe), m and m/s; at least `pos_std` / `vel_std`.
+    /// 0.2 m/s is about the measured error of such feet (0.17 m/s RMS, MuJoCo walking); 15 mm
+    /// is three times a flat foot's.
+    pub rocking_pos_std: f64,
+    pub rocking_vel_std: f64,
     /// Initial position / velocity uncertainty (the filter starts from a given true state).
     pub init_pos_std: f64,
     pub init_vel_std: f64,
@@ -148,6 +154,8 @@ impl Default for EstimatorParams {
             accel_psd: 0.5,
             pos_std: 0.005,
             vel_std: 0.05,
+            rocking_pos_std: 0.015,
+            rocking_vel_std: 0.2,
             init_pos_std: 0.001,
             init_vel_std: 0.01,
             flat_ground: true,
@@ -418,14 +426,35 @@ impl Estimator {
             }
             zp = zp.map(|x| x / n_down);
             zv = zv.map(|x| x / n_down);
+            // A foot on one point is rocking onto its heel or toe (landing, pushing off): that
+            // point rolls and slides, so its horizontal measurement is trusted less (MuJoCo walking
+            // at 1.5 m/s through Cassie's interface: 8 % of ticks have only such feet, whose
+            // kinematic x velocity is off by 0.17 m/s RMS against 0.03 for a flat foot). Its
+            // vertical measurement stays: the floor holds the point's height either way.
+            let rocking = n_down < 2.0;
+            let params = self.params;
+            let r_axis = |k: usize| {
+                if rocking && k < 2 {
+                    (
+                        params.rocking_pos_std.max(params.pos_std).powi(2),
+                        params.rocking_vel_std.max(params.vel_std).powi(2),
+                    )
+                } else {
+                    (rp, rv)
+                }
+            };
             // A foot whose measurement is implausible on any axis is not static (landing,
             // bouncing, slipping): skip it and re-anchor it when it is.
-            if !(0..3).all(|k| self.innovation_ok(k, zp[k], zv[k], rp, rv)) {
+            if !(0..3).all(|k| {
+                let (rp, rv) = r_axis(k);
+                self.innovation_ok(k, zp[k], zv[k], rp, rv)
+            }) {
                 self.rejects.gated += 1;
                 self.anchors[foot] = [None; 2];
                 continue;
             }
             for k in 0..3 {
+                let (rp, rv) = r_axis(k);
                 self.kf_update(k, zp[k], zv[k], rp, rv);
             }
         }

@@ -353,6 +353,16 @@ pub struct WholeBodySummary {
     /// Same for the pelvis linear velocity, m/s.
     pub estimator_vel_rms_error_mps: [f64; 3],
     pub estimator_vel_max_error_mps: [f64; 3],
+    /// The velocity error in the heading frame: each velocity (x forward, y left, z up) in its
+    /// own pelvis heading, the estimate's in the estimated heading. A heading (yaw) error is
+    /// unobservable from encoders and an IMU and rotates every world-frame velocity with it (at
+    /// 1.5 m/s, 1.7 deg of heading is 0.045 m/s of world-frame y velocity); the balance
+    /// controller acts on the heading-frame velocity. RMS and max, m/s.
+    pub estimator_heading_vel_rms_error_mps: [f64; 3],
+    pub estimator_heading_vel_max_error_mps: [f64; 3],
+    /// Estimated minus true heading (yaw): RMS and max, degrees.
+    pub estimator_yaw_rms_error_deg: f64,
+    pub estimator_yaw_max_error_deg: f64,
     /// Estimated minus true pelvis roll and pitch: RMS and max over the whole run, degrees.
     pub estimator_tilt_rms_error_deg: [f64; 2],
     pub estimator_tilt_max_error_deg: [f64; 2],
@@ -441,6 +451,23 @@ fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
             .map(|(_, w)| w.pelvis_vel_est[a] - w.pelvis_vel_true[a])
             .collect()
     };
+    // World velocity into the heading frame of `yaw`.
+    let heading = |v: &[f64; 3], yaw: f64| {
+        let (s, c) = yaw.sin_cos();
+        [c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]]
+    };
+    let esth = |a: usize| -> Vec<f64> {
+        all.iter()
+            .map(|(_, w)| {
+                heading(&w.pelvis_vel_est, w.pelvis_est[5])[a]
+                    - heading(&w.pelvis_vel_true, w.pelvis_true[5])[a]
+            })
+            .collect()
+    };
+    let yaw: Vec<f64> = all
+        .iter()
+        .map(|(_, w)| wrap_angle(w.pelvis_est[5] - w.pelvis_true[5]).to_degrees())
+        .collect();
     let tilt = |a: usize| -> Vec<f64> {
         all.iter()
             .map(|(_, w)| wrap_angle(w.pelvis_est[3 + a] - w.pelvis_true[3 + a]).to_degrees())
@@ -473,6 +500,10 @@ fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
         estimator_pos_max_error_m: [maxabs(&est(0)), maxabs(&est(1)), maxabs(&est(2))],
         estimator_vel_rms_error_mps: [rms(&estv(0)), rms(&estv(1)), rms(&estv(2))],
         estimator_vel_max_error_mps: [maxabs(&estv(0)), maxabs(&estv(1)), maxabs(&estv(2))],
+        estimator_heading_vel_rms_error_mps: [rms(&esth(0)), rms(&esth(1)), rms(&esth(2))],
+        estimator_heading_vel_max_error_mps: [maxabs(&esth(0)), maxabs(&esth(1)), maxabs(&esth(2))],
+        estimator_yaw_rms_error_deg: rms(&yaw),
+        estimator_yaw_max_error_deg: maxabs(&yaw),
         estimator_tilt_rms_error_deg: [rms(&tilt(0)), rms(&tilt(1))],
         estimator_tilt_max_error_deg: [maxabs(&tilt(0)), maxabs(&tilt(1))],
         estimator_drift_per_m: drift,
