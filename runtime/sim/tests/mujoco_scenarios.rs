@@ -112,7 +112,7 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
 // velocities, the 3 ms torque delay, the VN-100's errors), as the robot would; stepping in place
 // on the true state uses it too. Walking, the obstacle scenarios and the mode switch still use the
 // ideal interface and the true state: through Cassie's interface walking forward falls from the
-// 3 ms torque delay, sideways is 13 % fast, the mode switch does not return to standing and the
+// motors' speed-dependent torque limit, sideways is 13 % fast, the mode switch does not return to standing and the
 // obstacle scenarios survive in 2-3 of 6 sweep variants (README, "Whole-body control").
 
 #[test]
