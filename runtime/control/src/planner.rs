@@ -23,6 +23,10 @@ use cassie_support::{
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
 pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
+/// A support at most this much narrower than the starting stance counts as a standing stance;
+/// a narrower one (stepping in place narrows the feet) is widened by a return step before the
+/// robot stands on it, m.
+pub const RETURN_WIDTH_TOLERANCE_M: f64 = 0.03;
 /// Half-extent of the real support region of Cassie's standing feet around their centre, m.
 /// Paper Sec. III-C.3: u_off + theta_ub = (0.09, 0.14) "matches the actual contact region".
 pub const SUPPORT_HALF_EXTENT_M: [f64; 2] = [0.09, 0.14];
@@ -319,7 +323,8 @@ pub struct SolveRecord {
     pub fallback: bool,
 }
 
-/// Most solves one MPC tick makes: the monitor and, choosing a first stance, both stepping MPCs.
+/// Most solves one MPC tick makes: the monitor and, choosing a first stance, both stepping MPCs;
+/// at a touchdown on a narrow support, the monitor, the stepping MPC and the return probe.
 pub const MAX_SOLVES_PER_TICK: usize = 3;
 
 /// The solves of one MPC tick, in order (fixed size: no allocation per tick).
@@ -372,6 +377,10 @@ pub struct PlannerOutput {
 
 pub struct Planner {
     stand: MpcSolver,
+    /// A second standing MPC, solved at a touchdown on the support a return step would make
+    /// (its own warm start: the monitor's is for the support the robot is on). Its QPs are not
+    /// recorded.
+    probe: MpcSolver,
     steps: Vec<MpcSolver>,
     linearization: Linearization,
     theta_ub: f64,
@@ -390,6 +399,10 @@ pub struct Planner {
     pub gait: Gait,
     above_count: usize,
     below_count: usize,
+    /// The step under way is a return step (its foothold, and the gait epoch of the step): the
+    /// swing foot goes to the standing stance width beside the stance foot, whatever the stepping
+    /// MPC plans, and the touchdown that ends it returns to standing.
+    return_step: Option<(u64, [f64; 2])>,
     /// Started in stepping mode and no stepping plan made yet: the first MPC tick chooses the
     /// stance side, as a stand -> step switch does (e.g. walking sideways to +y must start on
     /// the right foot, or the first step falls the wrong way).
@@ -440,6 +453,7 @@ impl Planner {
         feet: [[f64; 2]; 2],
     ) -> Result<Self, PlannerError> {
         let mut stand = MpcSolver::new(mpc::STAND, config.solver)?;
+        let mut probe = MpcSolver::new(mpc::STAND, config.solver)?;
         let mut steps = Vec::new();
         for m in mpc::step::INSTANCES.iter() {
             steps.push(MpcSolver::new(m, config.solver)?);
@@ -447,10 +461,11 @@ impl Planner {
         let mut errors = Vec::new();
         for (index, o) in config.overrides.iter().enumerate() {
             let targets: Vec<&mut MpcSolver> = match o.target {
-                OverrideTarget::Both => std::iter::once(&mut stand)
+                OverrideTarget::Both => [&mut stand, &mut probe]
+                    .into_iter()
                     .chain(steps.iter_mut())
                     .collect(),
-                OverrideTarget::Stand => vec![&mut stand],
+                OverrideTarget::Stand => vec![&mut stand, &mut probe],
                 OverrideTarget::Step => steps.iter_mut().collect(),
             };
             for s in targets {
@@ -477,6 +492,7 @@ impl Planner {
         let stand_u_off = stand.input.u_off;
         let mut planner = Self {
             stand,
+            probe,
             steps,
             linearization: config.linearization,
             theta_ub: config.theta_ub,
@@ -492,6 +508,7 @@ impl Planner {
             gait: Gait::new(config.start_mode, feet),
             above_count: 0,
             below_count: 0,
+            return_step: None,
             choose_first_stance: config.start_mode == Mode::Step,
             cop: [0.0; 2],
             rho_input_m: 0.0,
@@ -514,6 +531,7 @@ impl Planner {
         self.cop = self.gait.feet_centre();
         self.above_count = 0;
         self.below_count = 0;
+        self.return_step = None;
         self.rho_input_m = 0.0;
         self.last_plan = None;
     }
@@ -600,6 +618,7 @@ impl Planner {
         let hold = self.hold_point;
         let solver = match which {
             Which::Stand => &mut self.stand,
+            Which::Probe => &mut self.probe,
             Which::Step(i) => &mut self.steps[i],
         };
         solver.mpc.set_first_dt(&mut solver.input, first_dt);
@@ -674,6 +693,7 @@ impl Planner {
     fn record(&mut self, which: Which, res: &Result<SolveInfo, SolveError>) -> bool {
         let solver = match which {
             Which::Stand => &self.stand,
+            Which::Probe => &self.probe,
             Which::Step(i) => &self.steps[i],
         };
         // A refused solve (`Err`) ran no solver: the fallback flag would be the previous one's.
@@ -705,7 +725,10 @@ impl Planner {
     fn monitor_feet(&self) -> [[f64; 2]; 2] {
         let g = &self.gait;
         if g.mode == Mode::Step {
-            let swing = g.next_foothold.unwrap_or(g.feet[g.stance.other().index()]);
+            let swing = self
+                .return_foothold()
+                .or(g.next_foothold)
+                .unwrap_or(g.feet[g.stance.other().index()]);
             [g.feet[g.stance.index()], swing]
         } else {
             g.feet
@@ -725,6 +748,77 @@ impl Planner {
             1.0
         };
         [self.stand_u_off[0], self.stand_u_off[1] * scale]
+    }
+
+    /// The width of the standing stance: the starting one (the nominal width when the planner
+    /// was given no stance, e.g. both feet at one point).
+    fn standing_width_m(&self) -> f64 {
+        if self.start_width_m > 1e-6 {
+            self.start_width_m
+        } else {
+            NOMINAL_STEP_WIDTH_M
+        }
+    }
+
+    /// The foothold of the return step under way, if the current step is one.
+    fn return_foothold(&self) -> Option<[f64; 2]> {
+        self.return_step
+            .filter(|(epoch, _)| *epoch == self.gait.epoch)
+            .map(|(_, f)| f)
+    }
+
+    /// Where a return step from the current stance puts the swing foot: beside the stance foot
+    /// (same x) at the standing stance's width, on the swing foot's side.
+    fn return_target(&self) -> [f64; 2] {
+        let g = &self.gait;
+        let st = g.feet[g.stance.index()];
+        let w = self.standing_width_m();
+        let dy = if g.stance == Side::Left { -w } else { w };
+        [st[0], st[1] + dy]
+    }
+
+    /// The support is narrower than a standing stance.
+    fn support_is_narrow(&self) -> bool {
+        let [l, r] = self.gait.feet;
+        (l[1] - r[1]).abs() < self.standing_width_m() - RETURN_WIDTH_TOLERANCE_M
+    }
+
+    /// A return step's foothold, if the monitor, solved on the support it would make from the
+    /// state that stepping plan `i` predicts for the end of the current step (obstacles moved on
+    /// to then), has rho_input below `theta_lb`.
+    fn probe_return(
+        &mut self,
+        t_s: f64,
+        i: usize,
+        tracks: &Tracks,
+        command: &Command,
+    ) -> Option<[f64; 2]> {
+        let dt = mpc::STAND.dt_s;
+        let remaining = (self.step_period_s() - self.gait.t_in_step).max(0.0);
+        let first_dt = self.first_dt();
+        let k = if remaining <= first_dt + 1e-9 {
+            1
+        } else {
+            1 + ((remaining - first_dt) / dt).round() as usize
+        };
+        let x_end = self.steps[i].plan.com[k.min(NODES - 1)];
+        let mut ahead = Tracks::default();
+        for o in tracks.as_slice() {
+            let mut o = *o;
+            o.position = [
+                o.position[0] + o.velocity[0] * remaining,
+                o.position[1] + o.velocity[1] * remaining,
+            ];
+            ahead.push(o);
+        }
+        let target = self.return_target();
+        let st = self.gait.feet[self.gait.stance.index()];
+        self.fill_common(Which::Probe, t_s + remaining, x_end, None, &ahead, command);
+        self.probe.input.foot = [(st[0] + target[0]) / 2.0, (st[1] + target[1]) / 2.0];
+        self.probe.input.u_off = self.stand_cop_box((st[1] - target[1]).abs());
+        let res = self.probe.solve();
+        let ok = self.record(Which::Probe, &res);
+        (ok && self.probe.plan.rho_input_current < self.theta_lb).then_some(target)
     }
 
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4], tracks: &Tracks, command: &Command) -> bool {
@@ -832,14 +926,45 @@ impl Planner {
                 } else {
                     self.below_count = 0;
                 }
+                let touchdown = self.allow_return_to_stand && self.gait.just_touched_down;
+                self.gait.just_touched_down = false;
+                if std::mem::take(&mut self.choose_first_stance)
+                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0, tracks, command)
+                {
+                    self.gait.stance = side;
+                    self.adopt_step_plan(t_s, i);
+                    return self.output(None);
+                }
+                let phase = ((self.gait.t_in_step / dt + 1e-6).floor() as usize).min(nr - 1);
                 // Standing resumes only at a touchdown (both feet down), judged by the monitor
-                // solved on exactly that support.
-                if self.allow_return_to_stand
-                    && self.gait.just_touched_down
-                    && self.below_count >= self.return_hold
+                // solved on exactly that support. A support narrower than a standing stance
+                // (stepping in place narrows the feet, and on a narrow stance the contact force
+                // floor leaves the OSC too little CoP range) is first widened by a return step
+                // when the monitor, solved on the wide support from the state the stepping plan
+                // predicts for the step's end, would allow standing there. That decision holds:
+                // its touchdown stands (stepping on from the wide support, the CoM some 10 cm
+                // beside the lone stance foot, fell in MuJoCo).
+                let mut step = None;
+                let mut widen = false;
+                let finished_return = touchdown
+                    && self
+                        .return_step
+                        .is_some_and(|(epoch, _)| epoch + 1 == self.gait.epoch);
+                if touchdown && !finished_return && self.support_is_narrow() {
+                    self.return_step = None;
+                    let s = self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command);
+                    if let Some((i, _)) = s
+                        && let Some(target) = self.probe_return(t_s, i, tracks, command)
+                    {
+                        self.return_step = Some((self.gait.epoch, target));
+                        widen = true;
+                    }
+                    step = Some(s);
+                }
+                if finished_return || (touchdown && !widen && self.below_count >= self.return_hold)
                 {
                     self.gait.mode = Mode::Stand;
-                    self.gait.just_touched_down = false;
+                    self.return_step = None;
                     self.below_count = 0;
                     self.above_count = 0;
                     self.cop = [self.stand.plan.cop[0][0], self.stand.plan.cop[0][1]];
@@ -851,18 +976,15 @@ impl Planner {
                         to: Mode::Stand,
                     }));
                 }
-                self.gait.just_touched_down = false;
-                if std::mem::take(&mut self.choose_first_stance)
-                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0, tracks, command)
-                {
-                    self.gait.stance = side;
-                    self.adopt_step_plan(t_s, i);
-                    return self.output(None);
-                }
-                let phase = ((self.gait.t_in_step / dt + 1e-6).floor() as usize).min(nr - 1);
-                match self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command) {
+                let step = step.unwrap_or_else(|| {
+                    self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command)
+                });
+                match step {
                     Some((i, _)) => self.adopt_step_plan(t_s, i),
                     None => self.fallback_cop(t_s),
+                }
+                if let Some(f) = self.return_foothold() {
+                    self.gait.next_foothold = Some(f);
                 }
             }
         }
@@ -997,6 +1119,7 @@ fn places_left_foot(stance: Side, j: usize) -> bool {
 #[derive(Debug, Clone, Copy)]
 enum Which {
     Stand,
+    Probe,
     Step(usize),
 }
 
