@@ -1150,6 +1150,55 @@ fn apply_override(input: &mut Input, t: Tunable, v: [f64; 2]) {
 mod tests {
     use super::*;
 
+    /// Stepping in place on a narrow support near the held point (the state stepping in place
+    /// leaves in MuJoCo: feet 9 cm apart, CoM swaying 0.09 m/s at touchdown), on the LIPM: the
+    /// planner widens the support with one return step (the swing foot lands beside the stance
+    /// foot at the starting width) and stands at that touchdown, and only there.
+    #[test]
+    fn a_narrow_support_is_widened_by_one_return_step_before_standing() {
+        let start = [[0.0, 0.135], [0.0, -0.135]];
+        let mut p = Planner::new(&PlannerConfig::default(), [0.0, 0.0], start).unwrap();
+        let mut g = Gait::new(Mode::Step, [[0.0, 0.045], [0.0, -0.045]]);
+        g.stance = Side::Right;
+        p.gait = g;
+        let w = mpc::STAND.omega2.sqrt();
+        let (mut x, mut cop) = ([0.0, 0.0, -0.01, -0.05], [0.0; 2]);
+        let dt = 0.001;
+        let mut touchdowns = Vec::new();
+        let mut switch = None;
+        for k in 0..4000 {
+            let t = k as f64 * dt;
+            if p.gait.t_in_step < 1e-9 || k % 5 == 0 {
+                let o = p.mpc_tick(t, x, &Tracks::default(), &Command::Hold);
+                cop = o.cop;
+                if let Some(s) = o.switch {
+                    switch = Some((s, p.gait.feet));
+                    break;
+                }
+            }
+            for a in 0..2 {
+                (x[2 * a], x[2 * a + 1]) =
+                    cassie_support::mpc::lipm_flow(w, dt, x[2 * a], x[2 * a + 1], cop[a]);
+            }
+            if let Some(td) = p.gait.advance_clock(dt) {
+                touchdowns.push((td, p.gait.feet));
+            }
+        }
+        let (s, feet) = switch.expect("returned to standing");
+        assert_eq!((s.from, s.to), (Mode::Step, Mode::Stand));
+        let width = |f: [[f64; 2]; 2]| (f[0][1] - f[1][1]).abs();
+        // Standing on the starting width (the return foot lands exactly there on the LIPM).
+        assert!((width(feet) - 0.27).abs() < 1e-9, "feet {feet:?}");
+        // Every earlier touchdown was on a narrow support: one return step, not a wide gait.
+        let (_, before) = touchdowns.split_last().expect("touchdowns");
+        assert!(
+            before.iter().all(|(_, f)| width(*f) < 0.2),
+            "{touchdowns:?}"
+        );
+        // The return step's foot is beside the stance foot (same x).
+        assert!((feet[0][0] - feet[1][0]).abs() < 1e-9, "feet {feet:?}");
+    }
+
     /// The periodic-gait reference is a LIPM trajectory: `y'' = w^2 (y - f)` in every step (by
     /// central differences; 1e-6 is their truncation error at h = 1e-4 s), zero offset at every
     /// step boundary, and a velocity continuous across it (the sway does not jump at a
