@@ -41,7 +41,9 @@
 // Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
 #![allow(clippy::needless_range_loop)]
 
-use crate::ipm::{IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, sym_mul};
+use crate::ipm::{
+    IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, inf_norm_finite, sym_mul,
+};
 use crate::ldl::Ldl;
 use crate::qp::{QpStructure, QpValues};
 use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
@@ -156,22 +158,30 @@ pub struct ActiveSetSolver {
     tables: &'static KktTables,
     settings: ActiveSetSettings,
     ipm: IpmSolver,
+    /// The factor, which holds this solve's off-diagonal KKT values: `P`'s, and `A`'s with the
+    /// rows outside the working set zeroed (written by [`Self::load`], rows re-masked one by
+    /// one as they enter or leave the set).
     ldl: Ldl,
-    /// Off-diagonal KKT values of this solve with every row of `A` (`off_full`), and with the
-    /// rows outside the working set zeroed (`off`, what is factored).
-    off_full: Vec<f64>,
-    off: Vec<f64>,
-    /// Index into `off` of each stored entry of `A`.
+    /// Off-diagonal KKT entry (`k_row/k_col` order) of each stored entry of `A`, and of `P`
+    /// (`usize::MAX` for `P`'s diagonal).
     a_off: Vec<usize>,
-    /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`.
+    p_off: Vec<usize>,
+    /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`, and each entry's
+    /// column.
     row_ptr: Vec<usize>,
     row_ent: Vec<usize>,
+    ent_col: Vec<usize>,
+    /// Rows that entered or left the working set in the last update.
+    changed_rows: Vec<usize>,
     p_diag: Vec<f64>,
     diag: Vec<f64>,
     /// Infinity norms of the two blocks of `res` (stationarity, working-set rows).
     res_norms: (f64, f64),
     sol: Vec<f64>,
     res: Vec<f64>,
+    /// The two blocks of `res` in the natural order (stationarity, rows), for their norms.
+    rx: Vec<f64>,
+    rz: Vec<f64>,
     px: Vec<f64>,
     ax: Vec<f64>,
     atz: Vec<f64>,
@@ -250,8 +260,19 @@ impl ActiveSetSolver {
         let (n, m, nk) = (s.n, s.m, tables.n_kkt());
         let ldl = Ldl::new(&tables.ldl)
             .map_err(|reason| SolveError::BadStructure { qp: s.name, reason })?;
-        let n_off = tables.ldl.nnz_k() - nk;
         let a_off: Vec<usize> = tables.a_map.iter().map(|&p| p - nk).collect();
+        let mut p_off = vec![usize::MAX; s.p_nnz()];
+        for c in 0..n {
+            for e in s.p_colptr[c]..s.p_colptr[c + 1] {
+                if s.p_rowval[e] != c {
+                    p_off[e] = tables.p_map[e] - nk;
+                }
+            }
+        }
+        let mut ent_col = vec![0usize; s.a_nnz()];
+        for c in 0..n {
+            ent_col[s.a_colptr[c]..s.a_colptr[c + 1]].fill(c);
+        }
         let mut row_ptr = vec![0usize; m + 1];
         for &r in s.a_rowval {
             row_ptr[r + 1] += 1;
@@ -274,16 +295,19 @@ impl ActiveSetSolver {
             settings,
             ipm,
             ldl,
-            off_full: vec![0.0; n_off],
-            off: vec![0.0; n_off],
             a_off,
+            p_off,
             row_ptr,
             row_ent,
+            ent_col,
+            changed_rows: Vec::with_capacity(m),
             p_diag: vec![0.0; n],
             diag: vec![0.0; nk],
             res_norms: (0.0, 0.0),
             sol: vec![0.0; nk],
             res: vec![0.0; nk],
+            rx: vec![0.0; n],
+            rz: vec![0.0; m],
             px: vec![0.0; n],
             ax: vec![0.0; m],
             atz: vec![0.0; n],
@@ -430,7 +454,7 @@ impl ActiveSetSolver {
     fn iterate(&mut self, v: &QpValues, start: Instant) -> Option<SolveInfo> {
         let s = self.structure;
         let st = self.settings;
-        let (n, n_eq, m) = (s.n, s.n_eq, s.m);
+        let (n_eq, m) = (s.n_eq, s.m);
         self.load(v);
         let normq = inf_norm(&v.q);
         let normb = inf_norm(&v.b);
@@ -462,22 +486,28 @@ impl ActiveSetSolver {
             }
             if changed > 0 {
                 self.stats.changes += changed;
-                self.apply_mask(n_eq);
+                self.apply_mask(v);
                 continue;
             }
-            // Converged: round the tolerated violations, then check on the original data.
-            for r in 0..m {
-                if r < n_eq {
+            // Converged: round the tolerated violations (`A'z` follows the rounded
+            // multipliers), then check on the original data.
+            self.s[..n_eq].fill(0.0);
+            for r in n_eq..m {
+                if self.active[r] {
                     self.s[r] = 0.0;
-                } else if self.active[r] {
-                    self.s[r] = 0.0;
-                    self.z[r] = self.z[r].max(0.0);
+                    let zr = self.z[r];
+                    if zr < 0.0 {
+                        self.z[r] = 0.0;
+                        for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                            self.atz[self.ent_col[e]] -= v.a[e] * zr;
+                        }
+                    }
                 } else {
                     self.s[r] = (v.b[r] - self.ax[r]).max(0.0);
                     self.z[r] = 0.0;
                 }
             }
-            let info = self.check(v, normq, normb, n);
+            let info = self.check(v, normq, normb);
             if info.is_none() {
                 self.stats.fallback_reason = FallbackReason::Check;
             }
@@ -494,18 +524,18 @@ impl ActiveSetSolver {
         let (n_eq, m) = (self.structure.n_eq, self.structure.m);
         let batch = self.stats.factorizations <= self.settings.batch_iter;
         let (mut worst, mut worst_slack) = (m, -tol_s);
-        let mut changed = 0u32;
+        self.changed_rows.clear();
         for r in n_eq..m {
             let slack = v.b[r] - self.ax[r];
             if self.active[r] {
                 if self.z[r] < -tol_z {
                     self.active[r] = false;
-                    changed += 1;
+                    self.changed_rows.push(r);
                 }
             } else if slack < -tol_s {
                 if batch {
                     self.active[r] = true;
-                    changed += 1;
+                    self.changed_rows.push(r);
                 } else if slack < worst_slack {
                     (worst, worst_slack) = (r, slack);
                 }
@@ -513,47 +543,38 @@ impl ActiveSetSolver {
         }
         if worst < m {
             self.active[worst] = true;
-            changed += 1;
+            self.changed_rows.push(worst);
         }
-        changed
+        self.changed_rows.len() as u32
     }
 
-    /// Writes this solve's `P`, `A` into the off-diagonal arrays and `P`'s diagonal.
+    /// Writes this solve's `P`, `A` (rows outside the working set zeroed) into the factor's
+    /// off-diagonal values, and `P`'s diagonal.
     fn load(&mut self, v: &QpValues) {
         let s = self.structure;
-        let t = self.tables;
-        let nk = t.n_kkt();
-        self.off_full.fill(0.0);
         self.p_diag.fill(0.0);
         for c in 0..s.n {
             for e in s.p_colptr[c]..s.p_colptr[c + 1] {
-                if s.p_rowval[e] == c {
-                    self.p_diag[c] += v.p[e];
-                } else {
-                    self.off_full[t.p_map[e] - nk] = v.p[e];
+                match self.p_off[e] {
+                    usize::MAX => self.p_diag[c] += v.p[e],
+                    o => self.ldl.set_offdiagonal_entry(o, v.p[e]),
                 }
             }
         }
-        for (&o, &a) in self.a_off.iter().zip(&v.a) {
-            self.off_full[o] = a;
-        }
-        self.off.copy_from_slice(&self.off_full);
-        for r in s.n_eq..s.m {
-            if !self.active[r] {
-                for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
-                    self.off[self.a_off[e]] = 0.0;
-                }
-            }
+        for (e, (&o, &a)) in self.a_off.iter().zip(&v.a).enumerate() {
+            let a = if self.active[s.a_rowval[e]] { a } else { 0.0 };
+            self.ldl.set_offdiagonal_entry(o, a);
         }
     }
 
-    /// Re-applies the working set to `off` (rows in it get their values back).
-    fn apply_mask(&mut self, n_eq: usize) {
-        for r in n_eq..self.structure.m {
+    /// Re-applies the working set to the rows of the last update (rows that entered get their
+    /// values of `A` back, rows that left are zeroed).
+    fn apply_mask(&mut self, v: &QpValues) {
+        for &r in &self.changed_rows {
             let keep = self.active[r];
             for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
-                let o = self.a_off[e];
-                self.off[o] = if keep { self.off_full[o] } else { 0.0 };
+                let a = if keep { v.a[e] } else { 0.0 };
+                self.ldl.set_offdiagonal_entry(self.a_off[e], a);
             }
         }
     }
@@ -570,7 +591,6 @@ impl ActiveSetSolver {
         for r in 0..m {
             self.diag[iperm[n + r]] = if self.active[r] { -reg } else { -1.0 };
         }
-        self.ldl.set_offdiagonal(&self.off);
         if self
             .ldl
             .factor_diagonal(&self.diag, 1e-13 * reg.max(1.0), reg.max(1e-8))
@@ -657,11 +677,10 @@ impl ActiveSetSolver {
             }
             self.atz[c] = acc;
         }
-        let (mut norm_x, mut norm_z) = (0.0f64, 0.0f64);
         for i in 0..n {
             let r = -v.q[i] - self.px[i] - self.atz[i];
+            self.rx[i] = r;
             self.res[iperm[i]] = r;
-            norm_x = norm_x.max(r.abs());
         }
         for r in 0..m {
             let e = if self.active[r] {
@@ -669,38 +688,24 @@ impl ActiveSetSolver {
             } else {
                 0.0
             };
+            self.rz[r] = e;
             self.res[iperm[n + r]] = e;
-            norm_z = norm_z.max(e.abs());
         }
-        // (`max` drops NaN: test finiteness of the sums as well.)
-        let sum: f64 = self.res.iter().sum();
-        if sum.is_finite() {
-            (norm_x, norm_z)
-        } else {
-            (f64::NAN, f64::NAN)
-        }
+        // Norms over the natural order (lane-parallel), NaN for a non-finite residual.
+        (inf_norm_finite(&self.rx), inf_norm_finite(&self.rz))
     }
 
-    /// Clarabel's termination criteria on the original data at `(x, s, z)`.
-    fn check(&mut self, v: &QpValues, normq: f64, normb: f64, n: usize) -> Option<SolveInfo> {
-        let s = self.structure;
+    /// Clarabel's termination criteria on the original data at `(x, s, z)`, from the
+    /// products `P x`, `A x` and `A'z` (the rounded multipliers') left by the iteration.
+    fn check(&mut self, v: &QpValues, normq: f64, normb: f64) -> Option<SolveInfo> {
         let st = self.settings;
-        // A'z with the rounded multipliers.
-        for c in 0..n {
-            let mut acc = 0.0;
-            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
-                acc += v.a[e] * self.z[s.a_rowval[e]];
-            }
-            self.atz[c] = acc;
+        for (((r, &px), &atz), &q) in self.rx.iter_mut().zip(&self.px).zip(&self.atz).zip(&v.q) {
+            *r = px + atz + q;
         }
-        let mut rd = 0.0f64;
-        for i in 0..n {
-            rd = rd.max((self.px[i] + self.atz[i] + v.q[i]).abs());
+        for (((r, &ax), &s), &b) in self.rz.iter_mut().zip(&self.ax).zip(&self.s).zip(&v.b) {
+            *r = ax + s - b;
         }
-        let mut rp = 0.0f64;
-        for r in 0..s.m {
-            rp = rp.max((self.ax[r] + self.s[r] - v.b[r]).abs());
-        }
+        let (rd, rp) = (inf_norm(&self.rx), inf_norm(&self.rz));
         let (normx, normz, norms) = (inf_norm(&self.x), inf_norm(&self.z), inf_norm(&self.s));
         let xpx = dot(&self.x, &self.px);
         let qx = dot(&v.q, &self.x);

@@ -638,8 +638,29 @@ fn max_abs(m: f64, x: f64) -> f64 {
     if a > m { a } else { m }
 }
 
+/// `|v|_inf`, NaN entries skipped (as by `f64::max`), in four independent lanes (see
+/// [`scaled_norm`]).
 pub(crate) fn inf_norm(v: &[f64]) -> f64 {
-    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+    let mut m = [0.0f64; 4];
+    let c = v.chunks_exact(4);
+    let tail = c.remainder().iter().fold(0.0, |t, &x| max_abs(t, x));
+    for x in c {
+        for k in 0..4 {
+            m[k] = max_abs(m[k], x[k]);
+        }
+    }
+    m[0].max(m[1]).max(m[2].max(m[3])).max(tail)
+}
+
+/// `|v|_inf`, or NaN when an entry is not finite (a running maximum alone skips NaN).
+pub(crate) fn inf_norm_finite(v: &[f64]) -> f64 {
+    if all_finite(v) { inf_norm(v) } else { f64::NAN }
+}
+
+/// Whether every entry is finite, without short-circuiting (an `and` reduction vectorises; a
+/// loop that exits early does not).
+pub(crate) fn all_finite(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, x| ok & x.is_finite())
 }
 
 /// `|v .* w|_inf`, in four independent lanes (a single running maximum is a chain of

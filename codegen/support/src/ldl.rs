@@ -330,6 +330,16 @@ impl Ldl {
         }
     }
 
+    /// Sets one off-diagonal value of `K` (entry `q` in `k_row/k_col` order) for the following
+    /// [`Ldl::factor_diagonal`] calls, leaving the others as they are: for callers that
+    /// change a few entries between factorisations. Out-of-range `q` is ignored.
+    #[inline]
+    pub fn set_offdiagonal_entry(&mut self, q: usize, v: f64) {
+        if let Some(&pos) = self.k_pos.get(q) {
+            st(&mut self.t0, pos, v);
+        }
+    }
+
     /// Factors `K = L D L'`, `K` the off-diagonal values of the last
     /// [`Ldl::set_offdiagonal`] with diagonal `diag` (permuted order, length `n`). A pivot `d`
     /// with `sign * d <= eps` becomes `sign * delta`.

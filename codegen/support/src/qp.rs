@@ -146,9 +146,12 @@ impl QpValues {
 
     /// True when every value is finite (a NaN parameter must never reach a solver silently).
     pub fn all_finite(&self) -> bool {
+        // An `and` reduction without short-circuiting, so the pass vectorises.
         [&self.p, &self.q, &self.a, &self.b]
             .iter()
-            .all(|v| v.iter().all(|x| x.is_finite()))
+            .fold(true, |ok, v| {
+                ok & v.iter().fold(true, |ok, x| ok & x.is_finite())
+            })
     }
 
     /// Dense `P` (full symmetric), for tests and diagnostics only.
