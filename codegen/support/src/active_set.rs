@@ -173,6 +173,11 @@ pub struct ActiveSetSolver {
     ent_col: Vec<usize>,
     /// Rows that entered or left the working set in the last update.
     changed_rows: Vec<usize>,
+    /// The working set the factor's dead columns (the rows outside it) were last declared
+    /// for ([`Ldl::set_dead_columns`]), if any, and those columns (permuted order).
+    dead_for: Vec<bool>,
+    dead_valid: bool,
+    dead_cols: Vec<bool>,
     p_diag: Vec<f64>,
     diag: Vec<f64>,
     /// Infinity norms of the two blocks of `res` (stationarity, working-set rows).
@@ -301,6 +306,9 @@ impl ActiveSetSolver {
             row_ent,
             ent_col,
             changed_rows: Vec::with_capacity(m),
+            dead_for: vec![false; m],
+            dead_valid: false,
+            dead_cols: vec![false; nk],
             p_diag: vec![0.0; n],
             diag: vec![0.0; nk],
             res_norms: (0.0, 0.0),
@@ -585,11 +593,30 @@ impl ActiveSetSolver {
         let s = self.structure;
         let iperm = self.tables.iperm;
         let (n, m) = (s.n, s.m);
-        for i in 0..n {
-            self.diag[iperm[i]] = self.p_diag[i] + reg;
+        let (ip_x, ip_z) = iperm.split_at(n);
+        let diag = &mut self.diag[..];
+        for (&k, &d) in ip_x.iter().zip(&self.p_diag) {
+            diag[k] = d + reg;
         }
-        for r in 0..m {
-            self.diag[iperm[n + r]] = if self.active[r] { -reg } else { -1.0 };
+        for (&k, &a) in ip_z.iter().zip(&self.active) {
+            diag[k] = if a { -reg } else { -1.0 };
+        }
+        // The rows outside the working set decouple (their entries of A are zero): the factor
+        // can skip them, with the same result. Its restricted schedule is rebuilt (about a
+        // factorisation's cost) for the first working set of a solve, which is the one the
+        // following warm solves mostly keep; the later, changing sets of one solve are
+        // factored whole.
+        if self.dead_valid && self.dead_for == self.active {
+            self.ldl.restore_dead_columns();
+        } else if self.stats.factorizations == 1 {
+            for r in 0..m {
+                self.dead_cols[iperm[n + r]] = !self.active[r];
+            }
+            self.ldl.set_dead_columns(&self.dead_cols);
+            self.dead_for.copy_from_slice(&self.active);
+            self.dead_valid = true;
+        } else {
+            self.ldl.clear_dead_columns();
         }
         if self
             .ldl
@@ -599,22 +626,19 @@ impl ActiveSetSolver {
             return false;
         }
         // Right-hand side `[-q; b_W]`, solved in place.
-        for i in 0..n {
-            self.sol[iperm[i]] = -v.q[i];
+        let sol = &mut self.sol[..];
+        for (&k, &q) in ip_x.iter().zip(&v.q) {
+            sol[k] = -q;
         }
-        for r in 0..m {
-            self.sol[iperm[n + r]] = if self.active[r] { v.b[r] } else { 0.0 };
+        for ((&k, &a), &b) in ip_z.iter().zip(&self.active).zip(&v.b) {
+            sol[k] = if a { b } else { 0.0 };
         }
-        self.ldl.solve(&mut self.sol);
-        for i in 0..n {
-            self.x[i] = self.sol[iperm[i]];
+        self.ldl.solve(sol);
+        for (x, &k) in self.x.iter_mut().zip(ip_x) {
+            *x = sol[k];
         }
-        for r in 0..m {
-            self.z[r] = if self.active[r] {
-                self.sol[iperm[n + r]]
-            } else {
-                0.0
-            };
+        for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
+            *z = if a { sol[k] } else { 0.0 };
         }
         // Residual of the unregularised system, each block against its own data: the
         // stationarity rows carry the cost's scale (|q| up to 1e4 on the MPCs), the constraint
@@ -631,7 +655,7 @@ impl ActiveSetSolver {
     /// when the residual is not finite.
     fn refine(&mut self, v: &QpValues, scale_x: f64, scale_z: f64, max_steps: u32) -> bool {
         let iperm = self.tables.iperm;
-        let (n, m) = (self.structure.n, self.structure.m);
+        let n = self.structure.n;
         let st = self.settings;
         let (mut norm_x, mut norm_z) = self.res_norms;
         let mut k = 0;
@@ -640,12 +664,13 @@ impl ActiveSetSolver {
                 || norm_z > st.refine_abstol + st.refine_reltol * scale_z)
         {
             self.ldl.solve(&mut self.res);
-            for i in 0..n {
-                self.x[i] += self.res[iperm[i]];
+            let (ip_x, ip_z) = iperm.split_at(n);
+            for (x, &k) in self.x.iter_mut().zip(ip_x) {
+                *x += self.res[k];
             }
-            for r in 0..m {
-                if self.active[r] {
-                    self.z[r] += self.res[iperm[n + r]];
+            for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
+                if a {
+                    *z += self.res[k];
                 }
             }
             k += 1;
@@ -664,32 +689,48 @@ impl ActiveSetSolver {
     /// constraint blocks.
     fn residual(&mut self, v: &QpValues) -> (f64, f64) {
         let s = self.structure;
-        let iperm = self.tables.iperm;
-        let (n, m) = (s.n, s.m);
+        let (ip_x, ip_z) = self.tables.iperm.split_at(s.n);
         sym_mul(s, &v.p, &self.x, &mut self.px);
-        self.ax.fill(0.0);
-        for c in 0..n {
-            let (xc, mut acc) = (self.x[c], 0.0);
-            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
-                let r = s.a_rowval[e];
-                self.ax[r] += v.a[e] * xc;
-                acc += v.a[e] * self.z[r];
+        // One pass over the columns of A: `A x` scattered by row, `A'z` gathered (local
+        // slices, so the loop keeps its pointers in registers).
+        let (ax, atz, x, z) = (
+            &mut self.ax[..],
+            &mut self.atz[..],
+            &self.x[..],
+            &self.z[..],
+        );
+        ax.fill(0.0);
+        for ((c, &xc), out) in s.a_colptr.windows(2).zip(x).zip(atz.iter_mut()) {
+            let (lo, hi) = (c[0], c[1]);
+            let mut acc = 0.0;
+            for (&r, &a) in s.a_rowval[lo..hi].iter().zip(&v.a[lo..hi]) {
+                ax[r] += a * xc;
+                acc += a * z[r];
             }
-            self.atz[c] = acc;
+            *out = acc;
         }
-        for i in 0..n {
-            let r = -v.q[i] - self.px[i] - self.atz[i];
-            self.rx[i] = r;
-            self.res[iperm[i]] = r;
+        let res = &mut self.res[..];
+        for ((((r, &k), &q), &px), &atz) in self
+            .rx
+            .iter_mut()
+            .zip(ip_x)
+            .zip(&v.q)
+            .zip(&self.px)
+            .zip(&self.atz)
+        {
+            *r = -q - px - atz;
+            res[k] = *r;
         }
-        for r in 0..m {
-            let e = if self.active[r] {
-                v.b[r] - self.ax[r]
-            } else {
-                0.0
-            };
-            self.rz[r] = e;
-            self.res[iperm[n + r]] = e;
+        for ((((e, &k), &a), &b), &ax) in self
+            .rz
+            .iter_mut()
+            .zip(ip_z)
+            .zip(&self.active)
+            .zip(&v.b)
+            .zip(&self.ax)
+        {
+            *e = if a { b - ax } else { 0.0 };
+            res[k] = *e;
         }
         // Norms over the natural order (lane-parallel), NaN for a non-finite residual.
         (inf_norm_finite(&self.rx), inf_norm_finite(&self.rz))

@@ -209,12 +209,23 @@ pub struct Ldl {
     /// (vectorisable; a column uses runs when they average at least [`MIN_RUN`] updates).
     runs: Vec<[u32; 4]>,
     upd: Vec<[u32; 3]>,
+    /// The rows of each update's two sources (`a`, `b` of `upd`).
+    upd_rows: Vec<[u32; 2]>,
     /// `(row, column)` of each entry of `L`, in storage order (columns in elimination order).
     l_ij: Vec<[u32; 2]>,
     /// Storage offset of each entry of `L` in pattern order (`l_colptr/l_rowind`).
     new_pos: Vec<usize>,
     /// Pivots replaced by dynamic regularisation in the last factorisation.
     pub dynamic_regularizations: usize,
+    /// The schedule restricted to live columns ([`Ldl::set_dead_columns`]), in the layout of
+    /// `sched`/`upd`/`runs`, the dead columns, and the entries of `L` in live rows and columns
+    /// as `(row, column, position in t)`; used when `masked`.
+    masked: bool,
+    m_sched: Vec<[u32; 4]>,
+    m_upd: Vec<[u32; 3]>,
+    m_runs: Vec<[u32; 4]>,
+    m_dead: Vec<u32>,
+    m_l: Vec<[u32; 3]>,
 }
 
 impl Ldl {
@@ -300,6 +311,7 @@ impl Ldl {
                 u(n) + l_colptr[j] + u(e - s),
             ]);
         }
+        let n_runs = runs.len();
         Ok(Self {
             n,
             t: vec![0.0; nt],
@@ -309,11 +321,79 @@ impl Ldl {
             k_pos: p.k_pos.iter().map(|&q| tpos(n + q)).collect(),
             sched,
             runs,
+            upd_rows: upd
+                .iter()
+                .map(|&[_, a, b]| [l_ij[a as usize - n][0], l_ij[b as usize - n][0]])
+                .collect(),
             upd,
             l_ij,
             new_pos,
             dynamic_regularizations: 0,
+            masked: false,
+            m_sched: Vec::with_capacity(n),
+            m_upd: Vec::with_capacity(p.upd_target.len()),
+            m_runs: Vec::with_capacity(n_runs),
+            m_dead: Vec::with_capacity(n),
+            m_l: Vec::with_capacity(p.nnz_l()),
         })
+    }
+
+    /// Declares columns (permuted order) whose off-diagonal entries of `K`, in their row and
+    /// their column, are zero in every following factorisation, until the next call:
+    /// `dead[k]` (length `n`). Such a column decouples: its row and column of `L` are zero and
+    /// its pivot is its diagonal entry, so [`Ldl::factor_diagonal`] and the solves skip every
+    /// operation that reads them (they would subtract exact zeros) and give the same factor
+    /// and the same solutions. No dead column turns the restriction off, as does
+    /// [`Ldl::clear_dead_columns`]. Builds the restricted schedule (one pass over the tables,
+    /// into buffers sized in [`Ldl::new`]: allocates nothing).
+    pub fn set_dead_columns(&mut self, dead: &[bool]) {
+        let n = self.n;
+        assert_eq!(dead.len(), n, "one flag per column");
+        self.m_sched.clear();
+        self.m_upd.clear();
+        self.m_runs.clear();
+        self.m_dead.clear();
+        self.m_l.clear();
+        let (mut u, mut r, mut l) = (0usize, 0usize, n);
+        for &[j, ue, re, le] in &self.sched {
+            let (ue, re, le) = (ue as usize, re as usize, le as usize);
+            if dead[j as usize] {
+                self.m_dead.push(j);
+            } else {
+                // Updates whose sources lie in dead rows are zero (their entries of L are).
+                for (&tr, &[ra, rb]) in self.upd[u..ue].iter().zip(&self.upd_rows[u..ue]) {
+                    if !(dead[ra as usize] | dead[rb as usize]) {
+                        self.m_upd.push(tr);
+                    }
+                }
+                self.m_runs.extend_from_slice(&self.runs[r..re]);
+                self.m_sched.push([
+                    j,
+                    self.m_upd.len() as u32,
+                    self.m_runs.len() as u32,
+                    le as u32,
+                ]);
+                for (q, &[i, _]) in (l..le).zip(&self.l_ij[l - n..le - n]) {
+                    if !dead[i as usize] {
+                        self.m_l.push([i, j, q as u32]);
+                    }
+                }
+            }
+            (u, r, l) = (ue, re, le);
+        }
+        self.masked = !self.m_dead.is_empty();
+    }
+
+    /// Turns off the restriction of [`Ldl::set_dead_columns`] (keeping its schedule for
+    /// [`Ldl::restore_dead_columns`]).
+    pub fn clear_dead_columns(&mut self) {
+        self.masked = false;
+    }
+
+    /// Turns the last [`Ldl::set_dead_columns`] back on (the caller guarantees that the same
+    /// columns are dead again).
+    pub fn restore_dead_columns(&mut self) {
+        self.masked = !self.m_dead.is_empty();
     }
 
     /// Dimension of the factored matrix.
@@ -350,14 +430,30 @@ impl Ldl {
         let m = n.min(diag.len());
         t[..m].copy_from_slice(&diag[..m]);
         let mut n_reg = 0;
-        let (upd, runs, sign, dinv) = (
-            &self.upd[..],
-            &self.runs[..],
-            &self.sign[..],
-            &mut self.dinv[..],
-        );
+        let (sched, upd, runs) = if self.masked {
+            (&self.m_sched[..], &self.m_upd[..], &self.m_runs[..])
+        } else {
+            (&self.sched[..], &self.upd[..], &self.runs[..])
+        };
+        let (sign, dinv) = (&self.sign[..], &mut self.dinv[..]);
+        // Dead columns (none unless masked): their pivot is their diagonal entry.
+        for &j in &self.m_dead[..if self.masked { self.m_dead.len() } else { 0 }] {
+            let mut dj = ld(t, j);
+            if !dj.is_finite() {
+                return Err(LdlError::NonFinitePivot { index: j as usize });
+            }
+            let s = ld(sign, j);
+            if s * dj <= eps {
+                dj = s * delta;
+                n_reg += 1;
+            }
+            st(t, j, dj);
+            st(dinv, j, 1.0 / dj);
+        }
+        // (Masked: the scaling ranges below also cover the dead columns between two live
+        // ones, whose entries are zero.)
         let (mut u, mut r, mut l) = (0usize, 0usize, n);
-        for &[j, ue, re, le] in &self.sched {
+        for &[j, ue, re, le] in sched {
             let mut dj = ld(t, j);
             if !dj.is_finite() {
                 return Err(LdlError::NonFinitePivot { index: j as usize });
@@ -425,6 +521,21 @@ impl Ldl {
     /// Solves `L D L' x = b` in place (`b` in the permuted ordering, length `n`).
     pub fn solve(&self, b: &mut [f64]) {
         let b = &mut b[..self.n];
+        if self.masked {
+            let t = &self.t[..];
+            for &[i, j, q] in &self.m_l {
+                let v = ld(b, i) - ld(t, q) * ld(b, j);
+                st(b, i, v);
+            }
+            for (bj, &d) in b.iter_mut().zip(&self.dinv) {
+                *bj *= d;
+            }
+            for &[i, j, q] in self.m_l.iter().rev() {
+                let v = ld(b, j) - ld(t, q) * ld(b, i);
+                st(b, j, v);
+            }
+            return;
+        }
         let lx = &self.t[self.n..];
         for (&[i, j], &l) in self.l_ij.iter().zip(lx) {
             let v = ld(b, i) - l * ld(b, j);
@@ -442,6 +553,11 @@ impl Ldl {
     /// Solves `L D L' x = b` for two right-hand sides in one pass over the factor (shared
     /// index loads, two independent dependency chains).
     pub fn solve2(&self, b1: &mut [f64], b2: &mut [f64]) {
+        if self.masked {
+            self.solve(b1);
+            self.solve(b2);
+            return;
+        }
         let (b1, b2) = (&mut b1[..self.n], &mut b2[..self.n]);
         let lx = &self.t[self.n..];
         for (&[i, j], &l) in self.l_ij.iter().zip(lx) {
@@ -725,6 +841,79 @@ mod tests {
             for i in 0..n {
                 assert!((2.0 * x2[i] - reference[i]).abs() <= 1e-9 * scale);
             }
+        }
+    }
+
+    #[test]
+    fn dead_columns_give_the_same_factor_and_solutions() {
+        // Zeroing the off-diagonal values of some dual columns (inactive rows of an active-set
+        // solve) and declaring them dead must reproduce the whole factorisation bit for bit.
+        let mut rng = Lcg(11);
+        for trial in 0..60 {
+            let n1 = 1 + rng.below(25);
+            let n2 = rng.below(25);
+            let dense = trial % 4 == 3;
+            let (a, sign) = if dense {
+                let mut a = vec![vec![0.0; n1 + n2]; n1 + n2];
+                for i in 0..n1 + n2 {
+                    for j in 0..i {
+                        let v = rng.range(-0.3, 0.3);
+                        a[i][j] = v;
+                        a[j][i] = v;
+                    }
+                }
+                for i in 0..n1 {
+                    a[i][i] = 1.0 + 0.3 * (n1 + n2) as f64;
+                }
+                for i in n1..n1 + n2 {
+                    a[i][i] = -1.0 - 0.3 * (n1 + n2) as f64;
+                    for j in n1..i {
+                        a[i][j] = 0.0;
+                        a[j][i] = 0.0;
+                    }
+                }
+                let sign = (0..n1 + n2).map(|i| if i < n1 { 1 } else { -1 }).collect();
+                (a, sign)
+            } else {
+                random_quasi_definite(&mut rng, n1, n2)
+            };
+            let n = n1 + n2;
+            let o = Owned::from_dense(&a, sign.clone());
+            let p = o.pattern();
+            // Kill about half the dual columns: zero their off-diagonal values.
+            let dead: Vec<bool> = (0..n).map(|k| sign[k] < 0 && rng.next() < 0.5).collect();
+            let mut ak = a.clone();
+            for k in (0..n).filter(|&k| dead[k]) {
+                for j in (0..n).filter(|&j| j != k) {
+                    ak[k][j] = 0.0;
+                    ak[j][k] = 0.0;
+                }
+            }
+            let vals = o.values(&ak);
+            let mut whole = Ldl::new(&p).unwrap();
+            whole.factor(&p, &vals, 1e-300, 1e-7).unwrap();
+            let mut masked = Ldl::new(&p).unwrap();
+            masked.set_dead_columns(&dead);
+            masked.factor(&p, &vals, 1e-300, 1e-7).unwrap();
+            assert_eq!(whole.d(), masked.d(), "trial {trial}");
+            let b: Vec<f64> = (0..n).map(|_| rng.range(-1.0, 1.0)).collect();
+            let (mut xw, mut xm) = (b.clone(), b.clone());
+            whole.solve(&mut xw);
+            masked.solve(&mut xm);
+            assert_eq!(xw, xm, "trial {trial}");
+            let (mut y1, mut y2) = (b.clone(), b.clone());
+            masked.solve2(&mut y1, &mut y2);
+            assert_eq!((&y1, &y2), (&xm, &xm), "trial {trial}");
+            // Entries of L in live rows and columns agree; the others are zero in both.
+            for (lw, lm) in whole.l_values().iter().zip(masked.l_values()) {
+                assert!(*lw == lm || (*lw == 0.0 && lm == 0.0), "trial {trial}");
+            }
+            // Off again: the whole schedule, same result.
+            masked.clear_dead_columns();
+            masked.factor(&p, &vals, 1e-300, 1e-7).unwrap();
+            let mut xc = b.clone();
+            masked.solve(&mut xc);
+            assert_eq!(xc, xw, "trial {trial}");
         }
     }
 
