@@ -24,7 +24,13 @@
 //! is the solver before one-row adds), and `MPC_QP_GROUPS=stand,LIPM`
 //! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
 //! overrides the warm-start margin, `MPC_QP_WARM_EQUILIBRATE=0` the Ruiz passes of a warm solve, and `MPC_QP_MODES=warm` (or `cold`) times one mode only (for
-//! profiling the generated solver under `valgrind --tool=callgrind`).
+//! profiling the generated solver under `valgrind --tool=callgrind`; `MPC_QP_PASSES=k` times
+//! each MPC sequence k times over, for `perf record`).
+//!
+//! The generated solvers get each QP in one reused buffer, copied there before the timer
+//! starts, as in the runtime, where the update kernels write the values in place right before
+//! the solve (timing them from the 3200 recorded copies adds the cache misses of reading a QP
+//! that was written milliseconds earlier, ~1.3 us on STAND).
 //!
 //! Other solvers on the same QPs: `MPC_QP_EXPORT=DIR` writes each selected MPC instance's
 //! recorded sequence to `DIR/<instance>.json` ([`cassie_tests::qp_export`], OSQP-style
@@ -123,10 +129,12 @@ fn time_generated(
     } else {
         "generated IPM, cold"
     });
+    let mut buf = qps[0].clone();
     for pass in 0..passes {
         for v in qps {
+            buf.clone_from(v);
             let start = Instant::now();
-            let info = solver.solve(v).expect("ipm solve");
+            let info = solver.solve(&buf).expect("ipm solve");
             t.us.push(start.elapsed().as_secs_f64() * 1e6);
             t.objective.push(info.objective);
             t.failures += usize::from(!info.status.is_usable());
@@ -177,13 +185,17 @@ fn time_active_set(
     } else {
         "generated active set, cold"
     });
+    let mut buf = qps[0].clone();
     for pass in 0..passes {
         for (v, &shift) in qps.iter().zip(shifts) {
+            // As in the runtime, the QP arrives in one buffer just written (by the update
+            // kernels there, by this copy here, untimed).
+            buf.clone_from(v);
             let start = Instant::now();
             if shift {
                 solver.shift_horizon();
             }
-            let info = solver.solve(v).expect("active-set solve");
+            let info = solver.solve(&buf).expect("active-set solve");
             t.us.push(start.elapsed().as_secs_f64() * 1e6);
             t.objective.push(info.objective);
             t.failures += usize::from(!info.status.is_usable());
@@ -542,7 +554,10 @@ fn main() {
                 tables,
                 &qps,
                 &shifts,
-                1,
+                std::env::var("MPC_QP_PASSES")
+                    .ok()
+                    .and_then(|k| k.parse().ok())
+                    .unwrap_or(1),
             );
             if peers && let Some(dir) = &export {
                 write_project_results(dir, s.name, &timings);
