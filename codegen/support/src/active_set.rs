@@ -41,9 +41,7 @@
 // Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
 #![allow(clippy::needless_range_loop)]
 
-use crate::ipm::{
-    IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, inf_norm_finite, sym_mul,
-};
+use crate::ipm::{IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, inf_norm_finite};
 use crate::ldl::Ldl;
 use crate::qp::{QpStructure, QpValues};
 use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
@@ -166,6 +164,9 @@ pub struct ActiveSetSolver {
     /// (`usize::MAX` for `P`'s diagonal).
     a_off: Vec<usize>,
     p_off: Vec<usize>,
+    /// `P`'s off-diagonal entries as `(entry, row, column)`: `P x` is `p_diag .* x` plus these
+    /// (most MPC costs are diagonal).
+    p_upper: Vec<[usize; 3]>,
     /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`, and each entry's
     /// column.
     row_ptr: Vec<usize>,
@@ -267,10 +268,12 @@ impl ActiveSetSolver {
             .map_err(|reason| SolveError::BadStructure { qp: s.name, reason })?;
         let a_off: Vec<usize> = tables.a_map.iter().map(|&p| p - nk).collect();
         let mut p_off = vec![usize::MAX; s.p_nnz()];
+        let mut p_upper = Vec::new();
         for c in 0..n {
             for e in s.p_colptr[c]..s.p_colptr[c + 1] {
                 if s.p_rowval[e] != c {
                     p_off[e] = tables.p_map[e] - nk;
+                    p_upper.push([e, s.p_rowval[e], c]);
                 }
             }
         }
@@ -302,6 +305,7 @@ impl ActiveSetSolver {
             ldl,
             a_off,
             p_off,
+            p_upper,
             row_ptr,
             row_ent,
             ent_col,
@@ -690,7 +694,13 @@ impl ActiveSetSolver {
     fn residual(&mut self, v: &QpValues) -> (f64, f64) {
         let s = self.structure;
         let (ip_x, ip_z) = self.tables.iperm.split_at(s.n);
-        sym_mul(s, &v.p, &self.x, &mut self.px);
+        for ((px, &d), &x) in self.px.iter_mut().zip(&self.p_diag).zip(&self.x) {
+            *px = d * x;
+        }
+        for &[e, r, c] in &self.p_upper {
+            self.px[r] += v.p[e] * self.x[c];
+            self.px[c] += v.p[e] * self.x[r];
+        }
         // One pass over the columns of A: `A x` scattered by row, `A'z` gathered (local
         // slices, so the loop keeps its pointers in registers).
         let (ax, atz, x, z) = (
