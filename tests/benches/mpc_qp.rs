@@ -452,49 +452,24 @@ fn export_dir(root: &Path, peers: bool) -> Option<PathBuf> {
     }
 }
 
-/// This run's timings of one instance for the peers script: per solver row, the per-solve times
-/// (us, Rust wall clock around the solve call) and the objectives in solve order.
+/// This run's timings of one instance for the peers script.
 fn write_project_results(dir: &Path, name: &str, timings: &[Timing]) -> PathBuf {
-    let rows: Vec<serde_json::Value> = timings
+    let rows: Vec<qp_export::ProjectRow> = timings
         .iter()
-        .map(|t| {
-            serde_json::json!({
-                "name": t.name,
-                "us": t.us,
-                "objective": t.objective,
-                "failures": t.failures,
-            })
+        .map(|t| qp_export::ProjectRow {
+            name: &t.name,
+            us: &t.us,
+            objective: &t.objective,
+            failures: t.failures,
         })
         .collect();
-    let path = dir.join(format!("{name}.project.json"));
-    let text = serde_json::json!({ "name": name, "solvers": rows }).to_string();
-    std::fs::write(&path, text).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    path
+    qp_export::write_project_results(dir, name, &rows).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Runs `tests/benches/peers/peers.py` on the exported sequences (the project venv's Python).
 fn run_peers(root: &Path, sequences: &[PathBuf]) {
-    let python = std::env::var_os("MPC_QP_PYTHON")
-        .map_or_else(|| root.join(".deps/venv/bin/python"), PathBuf::from);
-    let script = root.join("tests/benches/peers/peers.py");
-    println!(
-        "\npeers: {} {} ({} sequences)",
-        python.display(),
-        script.display(),
-        sequences.len()
-    );
-    let status = std::process::Command::new(&python)
-        .arg(&script)
-        .args(sequences)
-        .status();
-    match status {
-        Ok(s) if s.success() => {}
-        Ok(s) => eprintln!("peers: {} exited with {s}", script.display()),
-        Err(e) => eprintln!(
-            "peers: cannot run {} ({e}); `cargo xtask setup` installs the venv",
-            python.display()
-        ),
-    }
+    let python = std::env::var_os("MPC_QP_PYTHON").map(PathBuf::from);
+    qp_export::run_peers(root, python, &[], sequences);
 }
 
 fn selected(group: &str) -> bool {

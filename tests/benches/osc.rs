@@ -23,6 +23,11 @@
 //!   replay reproduces the recorded estimates and QPs (checked). `Tick::evaluate` and
 //!   `osc::fill` alone are timed on the recorded states as the breakdown of the assembly.
 //!
+//! Other solvers on the same QPs: `OSC_EXPORT=DIR` writes the recorded sequence to
+//! `DIR/osc.json` in the MPC bench's format ([`cassie_tests::qp_export`]), and `OSC_PEERS=1`
+//! (default `DIR` `target/osc_peers`) runs `tests/benches/peers/peers.py` on it, DAQP and the
+//! other peers beside this run's active-set rows (see [`export_and_peers`]).
+//!
 //! `cargo bench -p cassie-tests --bench osc` (release). Not a test: timings on shared machines
 //! are noisy; the numbers go into notes, never into assertions (the 20 us target is reported,
 //! not asserted).
@@ -44,8 +49,10 @@ use cassie_support::active_set::{ActiveSetPath, ActiveSetSolver};
 use cassie_support::ipm::IpmSettings;
 use cassie_support::ldl::Ldl;
 use cassie_support::{ClarabelQp, IpmSolver, QpValues};
+use cassie_tests::qp_export;
 use qp_metrics::primal_and_gap;
 use std::hint::black_box;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Closed-loop recording length (one QP per 1 ms tick).
@@ -235,7 +242,7 @@ fn active_set_solver() -> ActiveSetSolver {
 
 /// OSC QP solve alone: the active set (the controller's), generated IPM warm and cold, Clarabel,
 /// interleaved QP by QP.
-fn solve_alone(records: &[Record]) {
+fn solve_alone(records: &[Record]) -> [Timing; 6] {
     let s = &osc::QP;
     let mut rows = [
         Timing::new("generated IPM, warm sequence", 0),
@@ -439,6 +446,43 @@ fn solve_alone(records: &[Record]) {
         verdict(warm),
         verdict(cold),
     );
+    rows
+}
+
+/// `OSC_EXPORT=DIR` writes the recorded OSC QP sequence to `DIR/osc.json` (the MPC bench's
+/// format, [`qp_export`]); `OSC_PEERS=1` (`DIR` defaulting to `target/osc_peers`) also writes
+/// this run's rows beside it (the active set as `generated active set, warm sequence`, the warm
+/// IPM, Clarabel; times of all passes, objectives of the first) and runs
+/// `tests/benches/peers/peers.py` on it (`OSC_PYTHON` overrides the venv's interpreter).
+fn export_and_peers(records: &[Record], rows: &[Timing; 6]) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let peers = std::env::var("OSC_PEERS").is_ok_and(|v| !v.is_empty() && v != "0");
+    let dir = match std::env::var_os("OSC_EXPORT") {
+        Some(d) if !d.is_empty() => PathBuf::from(d),
+        _ if peers => root.join("target/osc_peers"),
+        _ => return,
+    };
+    let s = &osc::QP;
+    let qps: Vec<QpValues> = records.iter().map(|r| r.values.clone()).collect();
+    let path = qp_export::write_sequence(&dir, s, &qps, &[]).unwrap_or_else(|e| panic!("{e}"));
+    println!("\nexported {} OSC QPs to {}", qps.len(), path.display());
+    if !peers {
+        return;
+    }
+    let out = [
+        (&rows[5], "generated active set, warm sequence"),
+        (&rows[0], "generated IPM, warm sequence"),
+        (&rows[2], "clarabel (in-place update)"),
+    ]
+    .map(|(t, name)| qp_export::ProjectRow {
+        name,
+        us: &t.us,
+        objective: &t.objective,
+        failures: t.failures,
+    });
+    qp_export::write_project_results(&dir, s.name, &out).unwrap_or_else(|e| panic!("{e}"));
+    let python = std::env::var_os("OSC_PYTHON").map(PathBuf::from);
+    qp_export::run_peers(&root, python, &[], &[path]);
 }
 
 /// The cold-start KKT matrix of a QP as the IPM assembles it (`[P + eps I, A'; A, -(H + eps I)]`,
@@ -669,6 +713,7 @@ fn control_tick(records: &[Record], q0: &[f64; NQ], v0: &[f64; NV]) {
 
 fn main() {
     let (records, q0, v0) = record();
-    solve_alone(&records);
+    let rows = solve_alone(&records);
+    export_and_peers(&records, &rows);
     control_tick(&records, &q0, &v0);
 }

@@ -162,6 +162,71 @@ pub fn write_sequence(
     Ok(path)
 }
 
+/// One solver's results from a bench run, for the peers script: per-solve times (us, wall clock
+/// around the solve call) and objectives in solve order.
+pub struct ProjectRow<'a> {
+    pub name: &'a str,
+    pub us: &'a [f64],
+    pub objective: &'a [f64],
+    pub failures: usize,
+}
+
+/// Writes a bench run's own results beside its exported sequence, `dir/<name>.project.json`
+/// (`tests/benches/peers/peers.py` reads them: its ratios divide by the row named
+/// `generated active set, warm sequence` (and `..., cold`), and its objective reference is the
+/// row `clarabel (in-place update)`).
+pub fn write_project_results(
+    dir: &Path,
+    name: &str,
+    rows: &[ProjectRow<'_>],
+) -> Result<PathBuf, ExportError> {
+    let rows: Vec<serde_json::Value> = rows
+        .iter()
+        .map(|r| {
+            serde_json::json!({
+                "name": r.name,
+                "us": r.us,
+                "objective": r.objective,
+                "failures": r.failures,
+            })
+        })
+        .collect();
+    let path = dir.join(format!("{name}.project.json"));
+    let text = serde_json::json!({ "name": name, "solvers": rows }).to_string();
+    std::fs::write(&path, text).map_err(|source| ExportError::Io {
+        path: path.clone(),
+        source,
+    })?;
+    Ok(path)
+}
+
+/// Runs `tests/benches/peers/peers.py` on exported sequences with the project venv's Python
+/// (`root/.deps/venv`, or `python` when given), passing `extra` arguments first. Reports a
+/// failure on stderr rather than panicking (the bench's own rows are already printed).
+pub fn run_peers(root: &Path, python: Option<PathBuf>, extra: &[&str], sequences: &[PathBuf]) {
+    let python = python.unwrap_or_else(|| root.join(".deps/venv/bin/python"));
+    let script = root.join("tests/benches/peers/peers.py");
+    println!(
+        "\npeers: {} {} ({} sequences)",
+        python.display(),
+        script.display(),
+        sequences.len()
+    );
+    let status = std::process::Command::new(&python)
+        .arg(&script)
+        .args(extra)
+        .args(sequences)
+        .status();
+    match status {
+        Ok(s) if s.success() => {}
+        Ok(s) => eprintln!("peers: {} exited with {s}", script.display()),
+        Err(e) => eprintln!(
+            "peers: cannot run {} ({e}); `cargo xtask setup` installs the venv",
+            python.display()
+        ),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,8 +1,10 @@
-"""Small-QP peers on the project's recorded MPC QP sequences.
+"""Small-QP peers on the project's recorded MPC and OSC QP sequences.
 
     .deps/venv/bin/python tests/benches/peers/peers.py DIR/STAND.json [DIR/STEP_L_0.json ...]
 
-Normally run by the mpc_qp bench (``MPC_QP_PEERS=1 cargo bench -p cassie-tests --bench mpc_qp``),
+Normally run by the mpc_qp bench (``MPC_QP_PEERS=1 cargo bench -p cassie-tests --bench mpc_qp``)
+or by the osc bench on its closed-loop OSC sequence (``OSC_PEERS=1 cargo bench -p cassie-tests
+--bench osc``; its active-set row is the controller's warm-started solver),
 which first exports the sequences (``cassie_tests::qp_export``, format ``cassie-qp-sequence/1``:
 ``min 0.5 x'Px + q'x  s.t.  l <= A x <= u``, ``P`` upper-triangular CSC) and writes its own
 timings of the same run beside them (``<name>.project.json``: the generated active-set solver
