@@ -41,7 +41,7 @@
 // Index loops run over the KKT permutation (`iperm[i]`, `iperm[n + r]`) beside several arrays.
 #![allow(clippy::needless_range_loop)]
 
-use crate::ipm::{IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, sym_mul};
+use crate::ipm::{IpmSettings, IpmSolver, KktTables, check_values, dot, inf_norm, inf_norm_finite};
 use crate::ldl::Ldl;
 use crate::qp::{QpStructure, QpValues};
 use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
@@ -156,22 +156,38 @@ pub struct ActiveSetSolver {
     tables: &'static KktTables,
     settings: ActiveSetSettings,
     ipm: IpmSolver,
+    /// The factor, which holds this solve's off-diagonal KKT values: `P`'s, and `A`'s with the
+    /// rows outside the working set zeroed (written by [`Self::load`], rows re-masked one by
+    /// one as they enter or leave the set).
     ldl: Ldl,
-    /// Off-diagonal KKT values of this solve with every row of `A` (`off_full`), and with the
-    /// rows outside the working set zeroed (`off`, what is factored).
-    off_full: Vec<f64>,
-    off: Vec<f64>,
-    /// Index into `off` of each stored entry of `A`.
+    /// Off-diagonal KKT entry (`k_row/k_col` order) of each stored entry of `A`, and of `P`
+    /// (`usize::MAX` for `P`'s diagonal).
     a_off: Vec<usize>,
-    /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`.
+    p_off: Vec<usize>,
+    /// `P`'s off-diagonal entries as `(entry, row, column)`: `P x` is `p_diag .* x` plus these
+    /// (most MPC costs are diagonal).
+    p_upper: Vec<[usize; 3]>,
+    /// The entries of `A` by row: `row_ent[row_ptr[r]..row_ptr[r + 1]]`, and each entry's
+    /// column.
     row_ptr: Vec<usize>,
     row_ent: Vec<usize>,
+    ent_col: Vec<usize>,
+    /// Rows that entered or left the working set in the last update.
+    changed_rows: Vec<usize>,
+    /// The working set the factor's dead columns (the rows outside it) were last declared
+    /// for ([`Ldl::set_dead_columns`]), if any, and those columns (permuted order).
+    dead_for: Vec<bool>,
+    dead_valid: bool,
+    dead_cols: Vec<bool>,
     p_diag: Vec<f64>,
     diag: Vec<f64>,
     /// Infinity norms of the two blocks of `res` (stationarity, working-set rows).
     res_norms: (f64, f64),
     sol: Vec<f64>,
     res: Vec<f64>,
+    /// The two blocks of `res` in the natural order (stationarity, rows), for their norms.
+    rx: Vec<f64>,
+    rz: Vec<f64>,
     px: Vec<f64>,
     ax: Vec<f64>,
     atz: Vec<f64>,
@@ -250,8 +266,21 @@ impl ActiveSetSolver {
         let (n, m, nk) = (s.n, s.m, tables.n_kkt());
         let ldl = Ldl::new(&tables.ldl)
             .map_err(|reason| SolveError::BadStructure { qp: s.name, reason })?;
-        let n_off = tables.ldl.nnz_k() - nk;
         let a_off: Vec<usize> = tables.a_map.iter().map(|&p| p - nk).collect();
+        let mut p_off = vec![usize::MAX; s.p_nnz()];
+        let mut p_upper = Vec::new();
+        for c in 0..n {
+            for e in s.p_colptr[c]..s.p_colptr[c + 1] {
+                if s.p_rowval[e] != c {
+                    p_off[e] = tables.p_map[e] - nk;
+                    p_upper.push([e, s.p_rowval[e], c]);
+                }
+            }
+        }
+        let mut ent_col = vec![0usize; s.a_nnz()];
+        for c in 0..n {
+            ent_col[s.a_colptr[c]..s.a_colptr[c + 1]].fill(c);
+        }
         let mut row_ptr = vec![0usize; m + 1];
         for &r in s.a_rowval {
             row_ptr[r + 1] += 1;
@@ -274,16 +303,23 @@ impl ActiveSetSolver {
             settings,
             ipm,
             ldl,
-            off_full: vec![0.0; n_off],
-            off: vec![0.0; n_off],
             a_off,
+            p_off,
+            p_upper,
             row_ptr,
             row_ent,
+            ent_col,
+            changed_rows: Vec::with_capacity(m),
+            dead_for: vec![false; m],
+            dead_valid: false,
+            dead_cols: vec![false; nk],
             p_diag: vec![0.0; n],
             diag: vec![0.0; nk],
             res_norms: (0.0, 0.0),
             sol: vec![0.0; nk],
             res: vec![0.0; nk],
+            rx: vec![0.0; n],
+            rz: vec![0.0; m],
             px: vec![0.0; n],
             ax: vec![0.0; m],
             atz: vec![0.0; n],
@@ -430,7 +466,7 @@ impl ActiveSetSolver {
     fn iterate(&mut self, v: &QpValues, start: Instant) -> Option<SolveInfo> {
         let s = self.structure;
         let st = self.settings;
-        let (n, n_eq, m) = (s.n, s.n_eq, s.m);
+        let (n_eq, m) = (s.n_eq, s.m);
         self.load(v);
         let normq = inf_norm(&v.q);
         let normb = inf_norm(&v.b);
@@ -462,22 +498,28 @@ impl ActiveSetSolver {
             }
             if changed > 0 {
                 self.stats.changes += changed;
-                self.apply_mask(n_eq);
+                self.apply_mask(v);
                 continue;
             }
-            // Converged: round the tolerated violations, then check on the original data.
-            for r in 0..m {
-                if r < n_eq {
+            // Converged: round the tolerated violations (`A'z` follows the rounded
+            // multipliers), then check on the original data.
+            self.s[..n_eq].fill(0.0);
+            for r in n_eq..m {
+                if self.active[r] {
                     self.s[r] = 0.0;
-                } else if self.active[r] {
-                    self.s[r] = 0.0;
-                    self.z[r] = self.z[r].max(0.0);
+                    let zr = self.z[r];
+                    if zr < 0.0 {
+                        self.z[r] = 0.0;
+                        for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                            self.atz[self.ent_col[e]] -= v.a[e] * zr;
+                        }
+                    }
                 } else {
                     self.s[r] = (v.b[r] - self.ax[r]).max(0.0);
                     self.z[r] = 0.0;
                 }
             }
-            let info = self.check(v, normq, normb, n);
+            let info = self.check(v, normq, normb);
             if info.is_none() {
                 self.stats.fallback_reason = FallbackReason::Check;
             }
@@ -494,18 +536,18 @@ impl ActiveSetSolver {
         let (n_eq, m) = (self.structure.n_eq, self.structure.m);
         let batch = self.stats.factorizations <= self.settings.batch_iter;
         let (mut worst, mut worst_slack) = (m, -tol_s);
-        let mut changed = 0u32;
+        self.changed_rows.clear();
         for r in n_eq..m {
             let slack = v.b[r] - self.ax[r];
             if self.active[r] {
                 if self.z[r] < -tol_z {
                     self.active[r] = false;
-                    changed += 1;
+                    self.changed_rows.push(r);
                 }
             } else if slack < -tol_s {
                 if batch {
                     self.active[r] = true;
-                    changed += 1;
+                    self.changed_rows.push(r);
                 } else if slack < worst_slack {
                     (worst, worst_slack) = (r, slack);
                 }
@@ -513,47 +555,38 @@ impl ActiveSetSolver {
         }
         if worst < m {
             self.active[worst] = true;
-            changed += 1;
+            self.changed_rows.push(worst);
         }
-        changed
+        self.changed_rows.len() as u32
     }
 
-    /// Writes this solve's `P`, `A` into the off-diagonal arrays and `P`'s diagonal.
+    /// Writes this solve's `P`, `A` (rows outside the working set zeroed) into the factor's
+    /// off-diagonal values, and `P`'s diagonal.
     fn load(&mut self, v: &QpValues) {
         let s = self.structure;
-        let t = self.tables;
-        let nk = t.n_kkt();
-        self.off_full.fill(0.0);
         self.p_diag.fill(0.0);
         for c in 0..s.n {
             for e in s.p_colptr[c]..s.p_colptr[c + 1] {
-                if s.p_rowval[e] == c {
-                    self.p_diag[c] += v.p[e];
-                } else {
-                    self.off_full[t.p_map[e] - nk] = v.p[e];
+                match self.p_off[e] {
+                    usize::MAX => self.p_diag[c] += v.p[e],
+                    o => self.ldl.set_offdiagonal_entry(o, v.p[e]),
                 }
             }
         }
-        for (&o, &a) in self.a_off.iter().zip(&v.a) {
-            self.off_full[o] = a;
-        }
-        self.off.copy_from_slice(&self.off_full);
-        for r in s.n_eq..s.m {
-            if !self.active[r] {
-                for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
-                    self.off[self.a_off[e]] = 0.0;
-                }
-            }
+        for (e, (&o, &a)) in self.a_off.iter().zip(&v.a).enumerate() {
+            let a = if self.active[s.a_rowval[e]] { a } else { 0.0 };
+            self.ldl.set_offdiagonal_entry(o, a);
         }
     }
 
-    /// Re-applies the working set to `off` (rows in it get their values back).
-    fn apply_mask(&mut self, n_eq: usize) {
-        for r in n_eq..self.structure.m {
+    /// Re-applies the working set to the rows of the last update (rows that entered get their
+    /// values of `A` back, rows that left are zeroed).
+    fn apply_mask(&mut self, v: &QpValues) {
+        for &r in &self.changed_rows {
             let keep = self.active[r];
             for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
-                let o = self.a_off[e];
-                self.off[o] = if keep { self.off_full[o] } else { 0.0 };
+                let a = if keep { v.a[e] } else { 0.0 };
+                self.ldl.set_offdiagonal_entry(self.a_off[e], a);
             }
         }
     }
@@ -564,13 +597,31 @@ impl ActiveSetSolver {
         let s = self.structure;
         let iperm = self.tables.iperm;
         let (n, m) = (s.n, s.m);
-        for i in 0..n {
-            self.diag[iperm[i]] = self.p_diag[i] + reg;
+        let (ip_x, ip_z) = iperm.split_at(n);
+        let diag = &mut self.diag[..];
+        for (&k, &d) in ip_x.iter().zip(&self.p_diag) {
+            diag[k] = d + reg;
         }
-        for r in 0..m {
-            self.diag[iperm[n + r]] = if self.active[r] { -reg } else { -1.0 };
+        for (&k, &a) in ip_z.iter().zip(&self.active) {
+            diag[k] = if a { -reg } else { -1.0 };
         }
-        self.ldl.set_offdiagonal(&self.off);
+        // The rows outside the working set decouple (their entries of A are zero): the factor
+        // can skip them, with the same result. Its restricted schedule is rebuilt (about a
+        // factorisation's cost) for the first working set of a solve, which is the one the
+        // following warm solves mostly keep; the later, changing sets of one solve are
+        // factored whole.
+        if self.dead_valid && self.dead_for == self.active {
+            self.ldl.restore_dead_columns();
+        } else if self.stats.factorizations == 1 {
+            for r in 0..m {
+                self.dead_cols[iperm[n + r]] = !self.active[r];
+            }
+            self.ldl.set_dead_columns(&self.dead_cols);
+            self.dead_for.copy_from_slice(&self.active);
+            self.dead_valid = true;
+        } else {
+            self.ldl.clear_dead_columns();
+        }
         if self
             .ldl
             .factor_diagonal(&self.diag, 1e-13 * reg.max(1.0), reg.max(1e-8))
@@ -579,22 +630,19 @@ impl ActiveSetSolver {
             return false;
         }
         // Right-hand side `[-q; b_W]`, solved in place.
-        for i in 0..n {
-            self.sol[iperm[i]] = -v.q[i];
+        let sol = &mut self.sol[..];
+        for (&k, &q) in ip_x.iter().zip(&v.q) {
+            sol[k] = -q;
         }
-        for r in 0..m {
-            self.sol[iperm[n + r]] = if self.active[r] { v.b[r] } else { 0.0 };
+        for ((&k, &a), &b) in ip_z.iter().zip(&self.active).zip(&v.b) {
+            sol[k] = if a { b } else { 0.0 };
         }
-        self.ldl.solve(&mut self.sol);
-        for i in 0..n {
-            self.x[i] = self.sol[iperm[i]];
+        self.ldl.solve(sol);
+        for (x, &k) in self.x.iter_mut().zip(ip_x) {
+            *x = sol[k];
         }
-        for r in 0..m {
-            self.z[r] = if self.active[r] {
-                self.sol[iperm[n + r]]
-            } else {
-                0.0
-            };
+        for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
+            *z = if a { sol[k] } else { 0.0 };
         }
         // Residual of the unregularised system, each block against its own data: the
         // stationarity rows carry the cost's scale (|q| up to 1e4 on the MPCs), the constraint
@@ -611,7 +659,7 @@ impl ActiveSetSolver {
     /// when the residual is not finite.
     fn refine(&mut self, v: &QpValues, scale_x: f64, scale_z: f64, max_steps: u32) -> bool {
         let iperm = self.tables.iperm;
-        let (n, m) = (self.structure.n, self.structure.m);
+        let n = self.structure.n;
         let st = self.settings;
         let (mut norm_x, mut norm_z) = self.res_norms;
         let mut k = 0;
@@ -620,12 +668,13 @@ impl ActiveSetSolver {
                 || norm_z > st.refine_abstol + st.refine_reltol * scale_z)
         {
             self.ldl.solve(&mut self.res);
-            for i in 0..n {
-                self.x[i] += self.res[iperm[i]];
+            let (ip_x, ip_z) = iperm.split_at(n);
+            for (x, &k) in self.x.iter_mut().zip(ip_x) {
+                *x += self.res[k];
             }
-            for r in 0..m {
-                if self.active[r] {
-                    self.z[r] += self.res[iperm[n + r]];
+            for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
+                if a {
+                    *z += self.res[k];
                 }
             }
             k += 1;
@@ -644,63 +693,70 @@ impl ActiveSetSolver {
     /// constraint blocks.
     fn residual(&mut self, v: &QpValues) -> (f64, f64) {
         let s = self.structure;
-        let iperm = self.tables.iperm;
-        let (n, m) = (s.n, s.m);
-        sym_mul(s, &v.p, &self.x, &mut self.px);
-        self.ax.fill(0.0);
-        for c in 0..n {
-            let (xc, mut acc) = (self.x[c], 0.0);
-            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
-                let r = s.a_rowval[e];
-                self.ax[r] += v.a[e] * xc;
-                acc += v.a[e] * self.z[r];
+        let (ip_x, ip_z) = self.tables.iperm.split_at(s.n);
+        for ((px, &d), &x) in self.px.iter_mut().zip(&self.p_diag).zip(&self.x) {
+            *px = d * x;
+        }
+        for &[e, r, c] in &self.p_upper {
+            self.px[r] += v.p[e] * self.x[c];
+            self.px[c] += v.p[e] * self.x[r];
+        }
+        // One pass over the columns of A: `A x` scattered by row, `A'z` gathered (local
+        // slices, so the loop keeps its pointers in registers).
+        let (ax, atz, x, z) = (
+            &mut self.ax[..],
+            &mut self.atz[..],
+            &self.x[..],
+            &self.z[..],
+        );
+        ax.fill(0.0);
+        for ((c, &xc), out) in s.a_colptr.windows(2).zip(x).zip(atz.iter_mut()) {
+            let (lo, hi) = (c[0], c[1]);
+            let mut acc = 0.0;
+            for (&r, &a) in s.a_rowval[lo..hi].iter().zip(&v.a[lo..hi]) {
+                ax[r] += a * xc;
+                acc += a * z[r];
             }
-            self.atz[c] = acc;
+            *out = acc;
         }
-        let (mut norm_x, mut norm_z) = (0.0f64, 0.0f64);
-        for i in 0..n {
-            let r = -v.q[i] - self.px[i] - self.atz[i];
-            self.res[iperm[i]] = r;
-            norm_x = norm_x.max(r.abs());
+        let res = &mut self.res[..];
+        for ((((r, &k), &q), &px), &atz) in self
+            .rx
+            .iter_mut()
+            .zip(ip_x)
+            .zip(&v.q)
+            .zip(&self.px)
+            .zip(&self.atz)
+        {
+            *r = -q - px - atz;
+            res[k] = *r;
         }
-        for r in 0..m {
-            let e = if self.active[r] {
-                v.b[r] - self.ax[r]
-            } else {
-                0.0
-            };
-            self.res[iperm[n + r]] = e;
-            norm_z = norm_z.max(e.abs());
+        for ((((e, &k), &a), &b), &ax) in self
+            .rz
+            .iter_mut()
+            .zip(ip_z)
+            .zip(&self.active)
+            .zip(&v.b)
+            .zip(&self.ax)
+        {
+            *e = if a { b - ax } else { 0.0 };
+            res[k] = *e;
         }
-        // (`max` drops NaN: test finiteness of the sums as well.)
-        let sum: f64 = self.res.iter().sum();
-        if sum.is_finite() {
-            (norm_x, norm_z)
-        } else {
-            (f64::NAN, f64::NAN)
-        }
+        // Norms over the natural order (lane-parallel), NaN for a non-finite residual.
+        (inf_norm_finite(&self.rx), inf_norm_finite(&self.rz))
     }
 
-    /// Clarabel's termination criteria on the original data at `(x, s, z)`.
-    fn check(&mut self, v: &QpValues, normq: f64, normb: f64, n: usize) -> Option<SolveInfo> {
-        let s = self.structure;
+    /// Clarabel's termination criteria on the original data at `(x, s, z)`, from the
+    /// products `P x`, `A x` and `A'z` (the rounded multipliers') left by the iteration.
+    fn check(&mut self, v: &QpValues, normq: f64, normb: f64) -> Option<SolveInfo> {
         let st = self.settings;
-        // A'z with the rounded multipliers.
-        for c in 0..n {
-            let mut acc = 0.0;
-            for e in s.a_colptr[c]..s.a_colptr[c + 1] {
-                acc += v.a[e] * self.z[s.a_rowval[e]];
-            }
-            self.atz[c] = acc;
+        for (((r, &px), &atz), &q) in self.rx.iter_mut().zip(&self.px).zip(&self.atz).zip(&v.q) {
+            *r = px + atz + q;
         }
-        let mut rd = 0.0f64;
-        for i in 0..n {
-            rd = rd.max((self.px[i] + self.atz[i] + v.q[i]).abs());
+        for (((r, &ax), &s), &b) in self.rz.iter_mut().zip(&self.ax).zip(&self.s).zip(&v.b) {
+            *r = ax + s - b;
         }
-        let mut rp = 0.0f64;
-        for r in 0..s.m {
-            rp = rp.max((self.ax[r] + self.s[r] - v.b[r]).abs());
-        }
+        let (rd, rp) = (inf_norm(&self.rx), inf_norm(&self.rz));
         let (normx, normz, norms) = (inf_norm(&self.x), inf_norm(&self.z), inf_norm(&self.s));
         let xpx = dot(&self.x, &self.px);
         let qx = dot(&v.q, &self.x);
