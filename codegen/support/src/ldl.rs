@@ -175,6 +175,30 @@ fn st(v: &mut [f64], i: u32, x: f64) {
     unsafe { *v.get_unchecked_mut(i) = x }
 }
 
+/// Pivot `j` of the factor in `t`: a non-finite one is an error, one with `sign * d <= eps`
+/// becomes `sign * delta` (counted in `n_reg`); the result is stored back in `t`.
+#[inline(always)]
+fn pivot(
+    t: &mut [f64],
+    sign: &[f64],
+    j: u32,
+    eps: f64,
+    delta: f64,
+    n_reg: &mut usize,
+) -> Result<f64, LdlError> {
+    let mut dj = ld(t, j);
+    if !dj.is_finite() {
+        return Err(LdlError::NonFinitePivot { index: j as usize });
+    }
+    let s = ld(sign, j);
+    if s * dj <= eps {
+        dj = s * delta;
+        *n_reg += 1;
+    }
+    st(t, j, dj);
+    Ok(dj)
+}
+
 /// Shortest average run of consecutive update targets for which a column's off-diagonal
 /// updates are stored as runs rather than triples.
 const MIN_RUN: usize = 4;
@@ -438,32 +462,14 @@ impl Ldl {
         let (sign, dinv) = (&self.sign[..], &mut self.dinv[..]);
         // Dead columns (none unless masked): their pivot is their diagonal entry.
         for &j in &self.m_dead[..if self.masked { self.m_dead.len() } else { 0 }] {
-            let mut dj = ld(t, j);
-            if !dj.is_finite() {
-                return Err(LdlError::NonFinitePivot { index: j as usize });
-            }
-            let s = ld(sign, j);
-            if s * dj <= eps {
-                dj = s * delta;
-                n_reg += 1;
-            }
-            st(t, j, dj);
+            let dj = pivot(t, sign, j, eps, delta, &mut n_reg)?;
             st(dinv, j, 1.0 / dj);
         }
         // (Masked: the scaling ranges below also cover the dead columns between two live
         // ones, whose entries are zero.)
         let (mut u, mut r, mut l) = (0usize, 0usize, n);
         for &[j, ue, re, le] in sched {
-            let mut dj = ld(t, j);
-            if !dj.is_finite() {
-                return Err(LdlError::NonFinitePivot { index: j as usize });
-            }
-            let s = ld(sign, j);
-            if s * dj <= eps {
-                dj = s * delta;
-                n_reg += 1;
-            }
-            st(t, j, dj);
+            let dj = pivot(t, sign, j, eps, delta, &mut n_reg)?;
             let di = 1.0 / dj;
             st(dinv, j, di);
             // Right-looking updates with the unscaled column, then the column is scaled: no
