@@ -1149,9 +1149,10 @@ fn active_set_on_the_recorded_mode_switch_sequence() {
          warm-started, {fallback_iterations} IPM iterations)"
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
-    // (The standing MPC's horizon is continuous while standing; shifts come from stepping.)
+    // (The standing MPC's horizon is continuous while standing; shifts come from stepping: 12
+    // steps since the monitor holds the capture point, 48 shifts.)
     assert!(
-        solves > 3000 && shifts > 50,
+        solves > 3000 && shifts > 40,
         "{solves} solves, {shifts} shifts"
     );
     assert!(

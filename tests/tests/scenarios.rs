@@ -58,10 +58,17 @@ fn mode_switch_steps_away_and_returns_to_standing() {
         after.rho_input_m
     );
     assert_eq!(recs.last().unwrap().mode, Mode::Stand);
-    // Back near the origin, at rest, with both feet down.
+    // Standing where it stopped (`Command::Hold` holds where the robot stands again): at rest,
+    // the CoM over the centre of its two feet, a standing width apart, and not far from the
+    // start (measured: 0.17 m away, 5 mm off the centre).
     let last = recs.last().unwrap();
+    let (l, r) = (last.left_foot_in_world, last.right_foot_in_world);
+    let centre = [(l[0] + r[0]) / 2.0, (l[1] + r[1]) / 2.0];
+    let off = (last.com_in_world[0] - centre[0]).hypot(last.com_in_world[1] - centre[1]);
+    assert!(off < 0.02, "CoM {:?}, feet {l:?} {r:?}", last.com_in_world);
+    assert!((l[1] - r[1]).abs() > 0.2, "feet {l:?} {r:?}");
     assert!(
-        last.com_in_world[0].hypot(last.com_in_world[1]) < 0.1,
+        last.com_in_world[0].hypot(last.com_in_world[1]) < 0.3,
         "{:?}",
         last.com_in_world
     );

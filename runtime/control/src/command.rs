@@ -70,7 +70,8 @@ impl VelocitySchedule {
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
-    /// Stay where the robot started.
+    /// Stand still: where the robot started and, after stepping (to avoid an obstacle, or after
+    /// a push), where it stands again.
     Hold,
     /// Walk with a CoM velocity.
     Velocity(VelocitySchedule),

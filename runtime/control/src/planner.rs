@@ -27,6 +27,8 @@ pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
 /// a narrower one (stepping in place narrows the feet) is widened by a return step before the
 /// robot stands on it, m.
 pub const RETURN_WIDTH_TOLERANCE_M: f64 = 0.03;
+/// How fast the hold point moves to the centre of the support after standing again (m/s).
+pub const RECENTRE_SPEED_MPS: f64 = 0.05;
 /// Half-extent of the real support region of Cassie's standing feet around their centre, m.
 /// Paper Sec. III-C.3: u_off + theta_ub = (0.09, 0.14) "matches the actual contact region".
 pub const SUPPORT_HALF_EXTENT_M: [f64; 2] = [0.09, 0.14];
@@ -323,8 +325,7 @@ pub struct SolveRecord {
     pub fallback: bool,
 }
 
-/// Most solves one MPC tick makes: the monitor and, choosing a first stance, both stepping MPCs;
-/// at a touchdown on a narrow support, the monitor, the stepping MPC and the return probe.
+/// Most solves one MPC tick makes: the monitor and, choosing a first stance, both stepping MPCs.
 pub const MAX_SOLVES_PER_TICK: usize = 3;
 
 /// The solves of one MPC tick, in order (fixed size: no allocation per tick).
@@ -377,10 +378,6 @@ pub struct PlannerOutput {
 
 pub struct Planner {
     stand: MpcSolver,
-    /// A second standing MPC, solved at a touchdown on the support a return step would make
-    /// (its own warm start: the monitor's is for the support the robot is on). Its QPs are not
-    /// recorded.
-    probe: MpcSolver,
     steps: Vec<MpcSolver>,
     linearization: Linearization,
     theta_ub: f64,
@@ -390,8 +387,12 @@ pub struct Planner {
     allow_return_to_stand: bool,
     lateral_reference: LateralReference,
     return_hold: usize,
-    /// Position to hold (start CoM, for `Command::Hold`).
+    /// Position `Command::Hold` holds: the start CoM, then the centre of the support where the
+    /// robot stood again after stepping.
     hold_point: [f64; 2],
+    /// After standing again: the support centre the hold point moves to, and the time of the
+    /// last move.
+    recentre: Option<([f64; 2], f64)>,
     /// The standing MPC's CoP box half-size for the starting stance (spec or override) and that
     /// stance's lateral foot separation: the box shrinks with a narrower support.
     stand_u_off: [f64; 2],
@@ -453,7 +454,6 @@ impl Planner {
         feet: [[f64; 2]; 2],
     ) -> Result<Self, PlannerError> {
         let mut stand = MpcSolver::new(mpc::STAND, config.solver)?;
-        let mut probe = MpcSolver::new(mpc::STAND, config.solver)?;
         let mut steps = Vec::new();
         for m in mpc::step::INSTANCES.iter() {
             steps.push(MpcSolver::new(m, config.solver)?);
@@ -461,11 +461,10 @@ impl Planner {
         let mut errors = Vec::new();
         for (index, o) in config.overrides.iter().enumerate() {
             let targets: Vec<&mut MpcSolver> = match o.target {
-                OverrideTarget::Both => [&mut stand, &mut probe]
-                    .into_iter()
+                OverrideTarget::Both => std::iter::once(&mut stand)
                     .chain(steps.iter_mut())
                     .collect(),
-                OverrideTarget::Stand => vec![&mut stand, &mut probe],
+                OverrideTarget::Stand => vec![&mut stand],
                 OverrideTarget::Step => steps.iter_mut().collect(),
             };
             for s in targets {
@@ -492,7 +491,6 @@ impl Planner {
         let stand_u_off = stand.input.u_off;
         let mut planner = Self {
             stand,
-            probe,
             steps,
             linearization: config.linearization,
             theta_ub: config.theta_ub,
@@ -503,6 +501,7 @@ impl Planner {
             lateral_reference: config.lateral_reference,
             return_hold: config.return_hold_solves,
             hold_point: com0,
+            recentre: None,
             stand_u_off,
             start_width_m: 0.0,
             gait: Gait::new(config.start_mode, feet),
@@ -534,6 +533,7 @@ impl Planner {
         self.return_step = None;
         self.rho_input_m = 0.0;
         self.last_plan = None;
+        self.recentre = None;
     }
 
     fn gait_start_mode(&self) -> Mode {
@@ -615,10 +615,9 @@ impl Planner {
         };
         let n_near = tracks.nearest(com, &mut self.nearest);
         let nearest = &self.nearest[..n_near];
-        let hold = self.hold_point;
+        let hold = self.hold_reference(which, x0);
         let solver = match which {
             Which::Stand => &mut self.stand,
-            Which::Probe => &mut self.probe,
             Which::Step(i) => &mut self.steps[i],
         };
         solver.mpc.set_first_dt(&mut solver.input, first_dt);
@@ -693,7 +692,6 @@ impl Planner {
     fn record(&mut self, which: Which, res: &Result<SolveInfo, SolveError>) -> bool {
         let solver = match which {
             Which::Stand => &self.stand,
-            Which::Probe => &self.probe,
             Which::Step(i) => &self.steps[i],
         };
         // A refused solve (`Err`) ran no solver: the fallback flag would be the previous one's.
@@ -760,6 +758,31 @@ impl Planner {
         }
     }
 
+    /// The point a `Command::Hold` reference holds for solver `which` from state `x0`. While
+    /// stepping, the monitor judges whether the robot can stop on *its* support, so it holds the
+    /// point where the CoM would come to rest there: the capture point `p + v / omega`, clamped
+    /// into the support's CoP box. Held to the start point instead, it needs CoP slack merely
+    /// because avoidance (or a push) moved the robot away from it, and standing never resumed
+    /// (MuJoCo mode switch on the estimate through Cassie's interface: rho_input 5-25 mm against
+    /// theta_lb 1 mm for the last 6 s, the CoM 10 cm beside the start point laterally). Held to
+    /// the support's centre, the quadratic slack still reads the pull toward it as rho_input
+    /// (the same run stands again at 15.9 s instead of 8-9 s). The stepping MPCs still walk
+    /// toward the start point until standing resumes.
+    fn hold_reference(&self, which: Which, x0: [f64; 4]) -> [f64; 2] {
+        if !(matches!(which, Which::Stand) && self.gait.mode == Mode::Step) {
+            return self.hold_point;
+        }
+        let [a, b] = self.monitor_feet();
+        let c = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+        let bx = self.stand_cop_box((a[1] - b[1]).abs());
+        let w = mpc::STAND.omega2.sqrt();
+        let cp = [x0[0] + x0[1] / w, x0[2] + x0[3] / w];
+        [
+            cp[0].clamp(c[0] - bx[0], c[0] + bx[0]),
+            cp[1].clamp(c[1] - bx[1], c[1] + bx[1]),
+        ]
+    }
+
     /// The foothold of the return step under way, if the current step is one.
     fn return_foothold(&self) -> Option<[f64; 2]> {
         self.return_step
@@ -781,44 +804,6 @@ impl Planner {
     fn support_is_narrow(&self) -> bool {
         let [l, r] = self.gait.feet;
         (l[1] - r[1]).abs() < self.standing_width_m() - RETURN_WIDTH_TOLERANCE_M
-    }
-
-    /// A return step's foothold, if the monitor, solved on the support it would make from the
-    /// state that stepping plan `i` predicts for the end of the current step (obstacles moved on
-    /// to then), has rho_input below `theta_lb`.
-    fn probe_return(
-        &mut self,
-        t_s: f64,
-        i: usize,
-        tracks: &Tracks,
-        command: &Command,
-    ) -> Option<[f64; 2]> {
-        let dt = mpc::STAND.dt_s;
-        let remaining = (self.step_period_s() - self.gait.t_in_step).max(0.0);
-        let first_dt = self.first_dt();
-        let k = if remaining <= first_dt + 1e-9 {
-            1
-        } else {
-            1 + ((remaining - first_dt) / dt).round() as usize
-        };
-        let x_end = self.steps[i].plan.com[k.min(NODES - 1)];
-        let mut ahead = Tracks::default();
-        for o in tracks.as_slice() {
-            let mut o = *o;
-            o.position = [
-                o.position[0] + o.velocity[0] * remaining,
-                o.position[1] + o.velocity[1] * remaining,
-            ];
-            ahead.push(o);
-        }
-        let target = self.return_target();
-        let st = self.gait.feet[self.gait.stance.index()];
-        self.fill_common(Which::Probe, t_s + remaining, x_end, None, &ahead, command);
-        self.probe.input.foot = [(st[0] + target[0]) / 2.0, (st[1] + target[1]) / 2.0];
-        self.probe.input.u_off = self.stand_cop_box((st[1] - target[1]).abs());
-        let res = self.probe.solve();
-        let ok = self.record(Which::Probe, &res);
-        (ok && self.probe.plan.rho_input_current < self.theta_lb).then_some(target)
     }
 
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4], tracks: &Tracks, command: &Command) -> bool {
@@ -882,6 +867,21 @@ impl Planner {
         command: &Command,
     ) -> PlannerOutput {
         self.tick_solves = TickSolves::default();
+        if let Some((c, t_last)) = self.recentre {
+            let max = RECENTRE_SPEED_MPS * (t_s - t_last).max(0.0);
+            let d = [c[0] - self.hold_point[0], c[1] - self.hold_point[1]];
+            let n = d[0].hypot(d[1]);
+            if n <= max {
+                self.hold_point = c;
+                self.recentre = None;
+            } else {
+                self.hold_point = [
+                    self.hold_point[0] + d[0] * max / n,
+                    self.hold_point[1] + d[1] * max / n,
+                ];
+                self.recentre = Some((c, t_s));
+            }
+        }
         let nr = mpc::STAND.nodes_per_step;
         let dt = mpc::STAND.dt_s;
         let stand_ok = self.solve_stand(t_s, x0, tracks, command);
@@ -936,33 +936,40 @@ impl Planner {
                     return self.output(None);
                 }
                 let phase = ((self.gait.t_in_step / dt + 1e-6).floor() as usize).min(nr - 1);
-                // Standing resumes only at a touchdown (both feet down), judged by the monitor
-                // solved on exactly that support. A support narrower than a standing stance
-                // (stepping in place narrows the feet, and on a narrow stance the contact force
-                // floor leaves the OSC too little CoP range) is first widened by a return step
-                // when the monitor, solved on the wide support from the state the stepping plan
-                // predicts for the step's end, would allow standing there. That decision holds:
-                // its touchdown stands (stepping on from the wide support, the CoM some 10 cm
-                // beside the lone stance foot, fell in MuJoCo).
-                let mut step = None;
-                let mut widen = false;
+                // Standing resumes only at a touchdown (both feet down), when the monitor, solved
+                // on exactly that support, has rho_input below theta_lb. A support narrower than a
+                // standing stance (stepping in place narrows the feet, and on a narrow stance the
+                // contact force floor leaves the OSC too little CoP range) never stands as it is:
+                // the monitor's verdict there starts a return step, which widens it, and that
+                // step's touchdown stands unless the monitor would step again at once (rho_input
+                // at or above theta_ub; then stepping goes on). Measured on the MuJoCo mode switch
+                // through Cassie's interface, on the estimate: standing on a 6-8 cm support drifted
+                // off it within 1.5 s and stepped again. An earlier rule also started a return
+                // step when the monitor, solved on the wide support from the state the stepping
+                // plan predicted for the step's end, allowed standing; the LIPM misses the
+                // reaction of the 27 cm lateral swing, and on the paper's hardware setup (danger
+                // radius 0.8 m) the return touchdown found the CoM moving off the new support at
+                // 0.1 m/s and fell.
                 let finished_return = touchdown
                     && self
                         .return_step
-                        .is_some_and(|(epoch, _)| epoch + 1 == self.gait.epoch);
-                if touchdown && !finished_return && self.support_is_narrow() {
-                    self.return_step = None;
-                    let s = self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command);
-                    if let Some((i, _)) = s
-                        && let Some(target) = self.probe_return(t_s, i, tracks, command)
-                    {
-                        self.return_step = Some((self.gait.epoch, target));
-                        widen = true;
-                    }
-                    step = Some(s);
+                        .is_some_and(|(epoch, _)| epoch + 1 == self.gait.epoch)
+                    && stand_ok
+                    && self.rho_input_m < self.theta_ub;
+                let narrow = touchdown && !finished_return && self.support_is_narrow();
+                if narrow {
+                    self.return_step = (self.below_count >= self.return_hold)
+                        .then(|| (self.gait.epoch, self.return_target()));
                 }
-                if finished_return || (touchdown && !widen && self.below_count >= self.return_hold)
+                if finished_return || (touchdown && !narrow && self.below_count >= self.return_hold)
                 {
+                    // Hold where the robot stands again: the monitor just judged this support
+                    // with that reference, and the old point would make the standing MPC push
+                    // the CoM off it (and step again). From there the hold point moves to the
+                    // support's centre at RECENTRE_SPEED_MPS (the capture point may be at the
+                    // edge of the CoP box).
+                    self.hold_point = self.hold_reference(Which::Stand, x0);
+                    self.recentre = Some((self.gait.feet_centre(), t_s));
                     self.gait.mode = Mode::Stand;
                     self.return_step = None;
                     self.below_count = 0;
@@ -976,10 +983,7 @@ impl Planner {
                         to: Mode::Stand,
                     }));
                 }
-                let step = step.unwrap_or_else(|| {
-                    self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command)
-                });
-                match step {
+                match self.solve_step(t_s, x0, self.gait.stance, phase, tracks, command) {
                     Some((i, _)) => self.adopt_step_plan(t_s, i),
                     None => self.fallback_cop(t_s),
                 }
@@ -1119,7 +1123,6 @@ fn places_left_foot(stance: Side, j: usize) -> bool {
 #[derive(Debug, Clone, Copy)]
 enum Which {
     Stand,
-    Probe,
     Step(usize),
 }
 
