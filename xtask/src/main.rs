@@ -14,6 +14,10 @@ use std::time::Instant;
 
 const MUJOCO_VERSION: &str = "3.17.0";
 const CASADI_VERSION: &str = "3.8.2";
+/// DAQP's C sources for the mpc_qp bench's in-process DAQP timing (`tests/build.rs`): the PyPI
+/// sdist of the same version as the venv's wheel (`PEER_PACKAGES`), checked against this digest.
+const DAQP_VERSION: &str = "0.11.0";
+const DAQP_SDIST_SHA256: &str = "2f27baf18d2acca14186498e651b34e0bed455627e777d3fd8ba655e7e40f920";
 /// A real libmujoco.so.3.17.0 is several MB; anything much smaller is a truncated copy.
 const MUJOCO_MIN_BYTES: u64 = 4 << 20;
 /// Debian packages every build needs: cmake (and make, its default generator) for OSQP's
@@ -37,7 +41,8 @@ const USAGE: &str = "\
 usage: cargo xtask <command>
 
 commands:
-  setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv
+  setup              install/verify apt packages, MuJoCo (from the PyPI wheel), the CasADi venv,
+                     DAQP's C sources (the PyPI sdist, for the mpc_qp bench)
   test               setup, codegen --check, cargo fmt --check, the workspace tests
   demo               setup, run the mode switch (MuJoCo, with video.mp4 and snapshots.png, and reduced
                      model), MuJoCo stance avoidance, and stance avoidance over UDP (sim-server +
@@ -205,6 +210,7 @@ fn setup(root: &Path) -> Result<(), Error> {
     step_mujoco(root)?;
     step_mujoco_load_deps(root, &mut apt)?;
     step_venv(root)?;
+    step_daqp_source(root)?;
     println!("setup: done in {:.1} s", start.elapsed().as_secs_f64());
     Ok(())
 }
@@ -644,6 +650,98 @@ fn step_venv(root: &Path) -> Result<(), Error> {
     report(
         step,
         &format!("created .deps/venv with casadi {version}, numpy, QP peers"),
+    );
+    Ok(())
+}
+
+/// Unpacks DAQP's C sources (`csrc/` and the MIT `LICENSE` of the PyPI sdist `daqp==0.11.0`)
+/// into `.deps/daqp-0.11.0/`, where `DAQP_SOURCE_DIR` (.cargo/config.toml) points the tests
+/// crate's build script, which compiles them for the mpc_qp bench only. The sdist is kept in
+/// `.deps/cache/` and its SHA-256 checked before anything is unpacked.
+fn step_daqp_source(root: &Path) -> Result<(), Error> {
+    let step = "daqp source";
+    let dir = root.join(format!(".deps/daqp-{DAQP_VERSION}"));
+    if dir.join("csrc/src/api.c").is_file() && dir.join("csrc/include/api.h").is_file() {
+        report(
+            step,
+            &format!("ok (already present): .deps/daqp-{DAQP_VERSION}/csrc"),
+        );
+        return Ok(());
+    }
+    let cache = root.join(".deps/cache");
+    let name = format!("daqp-{DAQP_VERSION}.tar.gz");
+    let sdist = cache.join(&name);
+    let origin = if sdist.is_file() {
+        "cached"
+    } else {
+        let incoming = cache.join("incoming-daqp");
+        let _ = fs::remove_dir_all(&incoming);
+        fs::create_dir_all(&incoming)
+            .map_err(|e| Error::new(step, format!("cannot create {}: {e}", incoming.display())))?;
+        report(
+            step,
+            &format!("downloading the daqp=={DAQP_VERSION} sdist from PyPI"),
+        );
+        run_captured(
+            step,
+            Command::new(root.join(".deps/venv/bin/python"))
+                .args(["-m", "pip", "download", "--no-deps", "--no-binary=:all:"])
+                .args(["--disable-pip-version-check", "--no-input", "--quiet"])
+                .arg(format!("daqp=={DAQP_VERSION}"))
+                .arg("-d")
+                .arg(&incoming),
+        )?;
+        fs::rename(incoming.join(&name), &sdist).map_err(|e| {
+            Error::new(
+                step,
+                format!("pip left no {name} in {}: {e}", incoming.display()),
+            )
+        })?;
+        let _ = fs::remove_dir_all(&incoming);
+        "downloaded"
+    };
+    // Check the digest, then unpack only the C sources and the license (no links, no paths
+    // outside the folder), to a temporary name first.
+    const UNPACK: &str = "import hashlib, sys, tarfile\n\
+        sdist, digest, top, dest = sys.argv[1:5]\n\
+        got = hashlib.sha256(open(sdist, 'rb').read()).hexdigest()\n\
+        if got != digest: sys.exit(f'{sdist}: sha256 {got}, expected {digest}')\n\
+        with tarfile.open(sdist) as t:\n    \
+            keep = [m for m in t.getmembers() if (m.isfile() or m.isdir()) and \
+                    (m.name.startswith(top + '/csrc/') or m.name == top + '/LICENSE')]\n    \
+            for m in keep: m.name = m.name[len(top) + 1:]\n    \
+            t.extractall(dest, members=keep, filter='data')\n";
+    let partial = root.join(format!(".deps/daqp-{DAQP_VERSION}.partial"));
+    let _ = fs::remove_dir_all(&partial);
+    run_captured(
+        step,
+        Command::new(root.join(".deps/venv/bin/python"))
+            .args(["-c", UNPACK])
+            .arg(&sdist)
+            .arg(DAQP_SDIST_SHA256)
+            .arg(format!("daqp-{DAQP_VERSION}"))
+            .arg(&partial),
+    )
+    .map_err(|mut e| {
+        e.message.push_str(&format!(
+            "\n(if the cached sdist is corrupt, delete {})",
+            sdist.display()
+        ));
+        e
+    })?;
+    let _ = fs::remove_dir_all(&dir);
+    fs::rename(&partial, &dir).map_err(|e| {
+        Error::new(
+            step,
+            format!("cannot move {} into place: {e}", dir.display()),
+        )
+    })?;
+    if !dir.join("csrc/src/api.c").is_file() {
+        return Err(Error::new(step, format!("{name} has no csrc/src/api.c")));
+    }
+    report(
+        step,
+        &format!("unpacked .deps/daqp-{DAQP_VERSION}/csrc from {origin} {name}"),
     );
     Ok(())
 }
