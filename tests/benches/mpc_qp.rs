@@ -41,6 +41,9 @@
 //! Clarabel from PyPI, with ratios to the active-set medians measured here. Off by default (it
 //! takes minutes for all nine instances; `MPC_QP_GROUPS=STAND,...` narrows it).
 
+#[cfg(daqp)]
+#[path = "common/daqp.rs"]
+mod daqp;
 #[path = "common/qp_metrics.rs"]
 mod qp_metrics;
 use cassie_codegen::kkt::dense_values;
@@ -150,14 +153,12 @@ fn time_generated(
     t
 }
 
-fn time_active_set(
+/// The active-set solver as the bench times it (settings from the `MPC_QP_AS_*` variables).
+fn active_set_solver(
     s: &'static QpStructure,
     tables: &'static KktTables,
-    qps: &[QpValues],
-    shifts: &[bool],
-    passes: usize,
     warm: bool,
-) -> Timing {
+) -> ActiveSetSolver {
     let mut settings = ActiveSetSettings {
         warm_start: warm,
         ..ActiveSetSettings::default()
@@ -178,8 +179,18 @@ fn time_active_set(
         warm_start: warm,
         ..IpmSettings::from(Limits::default())
     };
-    let mut solver =
-        ActiveSetSolver::with_settings(s, tables, settings, fallback).expect("active-set setup");
+    ActiveSetSolver::with_settings(s, tables, settings, fallback).expect("active-set setup")
+}
+
+fn time_active_set(
+    s: &'static QpStructure,
+    tables: &'static KktTables,
+    qps: &[QpValues],
+    shifts: &[bool],
+    passes: usize,
+    warm: bool,
+) -> Timing {
+    let mut solver = active_set_solver(s, tables, warm);
     let mut t = Timing::new(if warm {
         "generated active set, warm sequence"
     } else {
@@ -444,6 +455,180 @@ fn run_group(
     all
 }
 
+/// Sorted copy, for percentiles.
+#[cfg(daqp)]
+fn sorted(xs: &[f64]) -> Vec<f64> {
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    v
+}
+
+/// The 1-minute load average (`/proc/loadavg`), for the report.
+#[cfg(daqp)]
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|l| l.split_whitespace().next().map(str::to_string))
+        .unwrap_or_else(|| "?".to_string())
+}
+
+/// `MPC_QP_DAQP=1`: the warm active set and DAQP's warm condensed solve interleaved in this
+/// process, on the same QPs. The sequence (`passes` times over) is cut into blocks of `block`
+/// consecutive QPs; each block is solved by one solver, then by the other (who goes first
+/// alternates from block to block), each solver continuing its own warm sequence. Per block,
+/// the ratio of the two medians; the report gives per-QP medians over all blocks and the median
+/// and p10-p90 of the block ratios. Both solvers' objectives are checked against Clarabel's
+/// (1e-6 relative, as `peers.py`).
+#[cfg(daqp)]
+fn interleave_daqp(
+    group: &str,
+    s: &'static QpStructure,
+    tables: &'static KktTables,
+    qps: &[QpValues],
+    shifts: &[bool],
+    passes: usize,
+    block: usize,
+) {
+    let load_start = load_average();
+    let mut clarabel = ClarabelQp::new(s, &qps[0], Limits::default()).expect("clarabel setup");
+    let reference: Vec<f64> = qps
+        .iter()
+        .map(|v| clarabel.solve(v).expect("clarabel solve").objective)
+        .collect();
+    let cond = daqp::Condenser::new(s, &qps[0]);
+    let first = cond.condense(s, &qps[0]);
+    let mut dq = daqp::Daqp::setup(&first).unwrap_or_else(|f| panic!("DAQP setup: flag {f}"));
+    let mut solver = active_set_solver(s, tables, true);
+    let mut buf = qps[0].clone();
+    let order: Vec<usize> = (0..passes).flat_map(|_| 0..qps.len()).collect();
+    let (mut ours, mut phase, mut call, mut upd_solve, mut condense) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let (mut ratio_phase, mut ratio_call) = (vec![], vec![]);
+    let (mut ratio_ours_first, mut ratio_daqp_first) = (vec![], vec![]);
+    let (mut df_ours, mut df_daqp, mut viol_daqp) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut miss_ours, mut miss_daqp, mut fail_daqp, mut fallbacks) = (0, 0, 0, 0);
+    let mut iterations = vec![];
+    let rel = |f: f64, k: usize| (f - reference[k]).abs() / reference[k].abs().max(1.0);
+    for (b, chunk) in order.chunks(block).enumerate() {
+        let (mut ours_b, mut phase_b, mut call_b) = (vec![], vec![], vec![]);
+        for turn in 0..2 {
+            if (turn == 0) == (b % 2 == 0) {
+                for &k in chunk {
+                    buf.clone_from(&qps[k]);
+                    let start = Instant::now();
+                    if shifts[k] {
+                        solver.shift_horizon();
+                    }
+                    let info = solver.solve(&buf).expect("active-set solve");
+                    ours_b.push(start.elapsed().as_secs_f64() * 1e6);
+                    let d = if info.status.is_usable() {
+                        rel(daqp::objective(s, &qps[k], solver.x()), k)
+                    } else {
+                        f64::INFINITY
+                    };
+                    df_ours = df_ours.max(d);
+                    miss_ours += usize::from(d > 1e-6);
+                    fallbacks += usize::from(solver.stats().path == ActiveSetPath::Fallback);
+                }
+            } else {
+                for &k in chunk {
+                    let t0 = Instant::now();
+                    let c = cond.condense(s, &qps[k]);
+                    dq.load(&c);
+                    condense.push(t0.elapsed().as_secs_f64() * 1e6);
+                    let start = Instant::now();
+                    let update = dq.update();
+                    let mid = Instant::now();
+                    let r = dq.solve();
+                    let end = Instant::now();
+                    phase_b.push(r.solve_s * 1e6);
+                    call_b.push((end - mid).as_secs_f64() * 1e6);
+                    upd_solve.push((end - start).as_secs_f64() * 1e6);
+                    iterations.push(f64::from(r.iterations));
+                    let ok = update >= 0 && r.flag >= 1;
+                    fail_daqp += usize::from(!ok);
+                    let x = c.expand(dq.y());
+                    let d = rel(daqp::objective(s, &qps[k], x.as_slice()), k);
+                    df_daqp = df_daqp.max(d);
+                    miss_daqp += usize::from(d > 1e-6);
+                    viol_daqp = viol_daqp.max(daqp::violation(s, &qps[k], x.as_slice()));
+                }
+            }
+        }
+        let med = |v: &[f64]| percentile(&sorted(v), 50.0);
+        if b % 2 == 0 {
+            ratio_ours_first.push(med(&ours_b) / med(&phase_b));
+        } else {
+            ratio_daqp_first.push(med(&ours_b) / med(&phase_b));
+        }
+        ratio_phase.push(med(&ours_b) / med(&phase_b));
+        ratio_call.push(med(&ours_b) / med(&call_b));
+        ours.extend(ours_b);
+        phase.extend(phase_b);
+        call.extend(call_b);
+    }
+    let load_end = load_average();
+    println!(
+        "\n{group} [warm, interleaved with DAQP in this process]: {} QPs x {passes} passes in {} \
+         blocks of {block} (solver order alternating per block); load average {load_start} -> \
+         {load_end}",
+        qps.len(),
+        ratio_phase.len()
+    );
+    println!(
+        "  DAQP on the condensed QP: {} variables, {} inequalities; eliminated {} variables: {}",
+        cond.free_vars(),
+        s.m - s.n_eq,
+        s.n_eq,
+        cond.how
+    );
+    println!(
+        "  {:<46} {:>9} {:>9} {:>9} {:>9}",
+        "per QP, us", "median", "p95", "p99", "max"
+    );
+    for (name, v) in [
+        ("generated active set, warm (wall)", &ours),
+        ("DAQP condensed warm, solve phase (own timer)", &phase),
+        ("DAQP condensed warm, solve call (wall)", &call),
+        ("DAQP condensed warm, update + solve (wall)", &upd_solve),
+        ("condensing (nalgebra; outside DAQP's times)", &condense),
+    ] {
+        let v = sorted(v);
+        println!(
+            "  {name:<46} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            percentile(&v, 50.0),
+            percentile(&v, 95.0),
+            percentile(&v, 99.0),
+            v.last().copied().unwrap_or(f64::NAN)
+        );
+    }
+    for (name, r) in [("solve phase", &ratio_phase), ("solve call", &ratio_call)] {
+        let r = sorted(r);
+        println!(
+            "  block ratio active set / DAQP {name}: median {:.2}x, p10 {:.2}x, p90 {:.2}x \
+             (min {:.2}x, max {:.2}x)",
+            percentile(&r, 50.0),
+            percentile(&r, 10.0),
+            percentile(&r, 90.0),
+            r[0],
+            r[r.len() - 1]
+        );
+    }
+    println!(
+        "  block ratio to the solve phase by order: active set first {:.2}x, DAQP first {:.2}x \
+         (medians)",
+        percentile(&sorted(&ratio_ours_first), 50.0),
+        percentile(&sorted(&ratio_daqp_first), 50.0)
+    );
+    println!(
+        "  accuracy vs Clarabel (|df|/max(1,|f|), bound 1e-6): active set max {df_ours:.1e}, \
+         {miss_ours} misses, {fallbacks} fallbacks to the IPM; DAQP max {df_daqp:.1e}, {miss_daqp} \
+         misses, {fail_daqp} failure flags, worst violation {viol_daqp:.1e}; DAQP iterations \
+         median {}",
+        percentile(&sorted(&iterations), 50.0)
+    );
+}
+
 /// Where the recorded sequences are exported (`MPC_QP_EXPORT`, or a default when the peers run).
 fn export_dir(root: &Path, peers: bool) -> Option<PathBuf> {
     match std::env::var_os("MPC_QP_EXPORT") {
@@ -489,6 +674,14 @@ fn main() {
         .map(|m| m.structure.name);
     let peers = std::env::var("MPC_QP_PEERS").is_ok_and(|v| !v.is_empty() && v != "0");
     let export = export_dir(&root, peers);
+    let daqp_mode = std::env::var("MPC_QP_DAQP").is_ok_and(|v| !v.is_empty() && v != "0");
+    if daqp_mode && cfg!(not(daqp)) {
+        eprintln!(
+            "MPC_QP_DAQP=1: this bench was built without DAQP's C sources (DAQP_SOURCE_DIR, \
+             .deps/daqp-*/csrc); run `cargo xtask setup`, then the bench again"
+        );
+        std::process::exit(2);
+    }
     let mut exported = Vec::new();
     if mpc_names.into_iter().any(selected) {
         let sc = Scenario::load(&root.join("specs/scenarios/mode_switch.toml"))
@@ -523,16 +716,34 @@ fn main() {
                 exported.push(path);
             }
             let tables = cassie_generated::mpc::solver_tables(mpc).expect("generated tables");
+            // The interleave defaults to 3 passes (48 blocks on STAND); the timings to one.
+            let passes = std::env::var("MPC_QP_PASSES")
+                .ok()
+                .and_then(|k| k.parse().ok())
+                .unwrap_or(if daqp_mode { 3 } else { 1 });
+            if daqp_mode {
+                #[cfg(daqp)]
+                interleave_daqp(
+                    &format!("mode_switch {}", s.name),
+                    s,
+                    tables,
+                    &qps,
+                    &shifts,
+                    passes,
+                    std::env::var("MPC_QP_DAQP_BLOCK")
+                        .ok()
+                        .and_then(|k| k.parse().ok())
+                        .unwrap_or(200),
+                );
+                continue;
+            }
             let timings = run_group(
                 &format!("mode_switch {}", s.name),
                 s,
                 tables,
                 &qps,
                 &shifts,
-                std::env::var("MPC_QP_PASSES")
-                    .ok()
-                    .and_then(|k| k.parse().ok())
-                    .unwrap_or(1),
+                passes,
             );
             if peers && let Some(dir) = &export {
                 write_project_results(dir, s.name, &timings);
@@ -542,7 +753,8 @@ fn main() {
     let families = qp_family::load(&[qp_family::default_benchmark_dir(&root)])
         .unwrap_or_else(|e| panic!("{e}"));
     for (family, inst) in families {
-        if !selected(&family) {
+        // The DAQP interleave is for the MPC sequences only.
+        if daqp_mode || !selected(&family) {
             continue;
         }
         let (s, tables) =
