@@ -40,6 +40,14 @@
 //! `MPC_QP_PYTHON` overrides the interpreter) on them: DAQP, ProxQP, PIQP, OSQP 1.x and
 //! Clarabel from PyPI, with ratios to the active-set medians measured here. Off by default (it
 //! takes minutes for all nine instances; `MPC_QP_GROUPS=STAND,...` narrows it).
+//!
+//! Those peers run in a second process after this one, minutes later, and this shared machine's
+//! speed changes on that scale. `MPC_QP_DAQP=1` instead times DAQP (its C library, built from
+//! the sdist that `cargo xtask setup` unpacks; `common/daqp.rs`) in this process, interleaved
+//! with the warm active set: blocks of consecutive QPs (`MPC_QP_DAQP_BLOCK`, default 200, at
+//! least 16 blocks), each solved by both, in alternating order, over `MPC_QP_PASSES` (default
+//! 3) passes; it prints per-QP medians and the median and p10-p90 of the per-block ratios.
+//! Only the MPC sequences, and only this comparison, run in that mode.
 
 #[cfg(daqp)]
 #[path = "common/daqp.rs"]
@@ -730,10 +738,12 @@ fn main() {
                     &qps,
                     &shifts,
                     passes,
+                    // 200 QPs per block, fewer on short sequences so that there are at
+                    // least 16 blocks (step.left_phase0 has 181 QPs).
                     std::env::var("MPC_QP_DAQP_BLOCK")
                         .ok()
                         .and_then(|k| k.parse().ok())
-                        .unwrap_or(200),
+                        .unwrap_or((qps.len() * passes / 16).clamp(1, 200)),
                 );
                 continue;
             }
