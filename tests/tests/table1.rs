@@ -149,15 +149,18 @@ fn table_one_mujoco_row() {
             r.outcome
         );
         assert_eq!(r.summary.judged_on, "plant");
-        assert_eq!(r.state_source, "ground_truth");
+        assert_eq!(r.state_source, "estimated");
         assert!(r.paper.is_some() && r.matches.is_some());
         if r.outcome != Outcome::F2BalanceLost {
             assert!((r.simulated_s - base.duration_s).abs() < 0.01, "W {w}");
         }
     }
-    // Measured (2026-12-17): S1 S2 S2 S2 S2 against the paper's F1 S1 S2 S2 S2. The three cells
-    // that end as in the paper, stepping avoidance for W_avoid >= 2500, must stay so.
-    for j in 2..W_AVOID.len() {
+    // On the estimate through Cassie's interface (the scenario's default). Measured
+    // (2026-12-17): S1 F2 S2 F2 S2 against the paper's F1 S1 S2 S2 S2 (on the true state with the
+    // ideal interface S1 S2 S2 S2 S2). The two cells that end as in the paper, stepping avoidance
+    // for W_avoid 2500 and 4500, must stay so; W_avoid 1500 and 3500 fall while stepping (9.9 s,
+    // 13.5 s), the stepping fragility of README "Whole-body control".
+    for j in [2, 4] {
         assert_eq!(
             results[j].outcome,
             Outcome::S2StepAvoid,

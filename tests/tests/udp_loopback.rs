@@ -142,9 +142,9 @@ fn stands_10_s_over_udp() {
 }
 
 /// The paper's mode switch (Result 3) on MuJoCo over UDP, on the estimate: it switches and ends
-/// as the same scenario does in process (the same switches, steps, end and clearance). Whether
-/// it ends standing is the estimator's business, not the link's: on the estimate this scenario
-/// is fragile (`cassie-avoid sweep`: 2 of 5 variants end as the nominal run).
+/// as the same scenario does in process (the same switches, steps, end and clearance), with the
+/// ideal interface so that only the link differs. Whether it ends standing is the controller's
+/// business, not the link's.
 #[test]
 fn the_mode_switch_over_udp_ends_as_in_process() {
     let mut sc = Scenario::load(&root().join("specs/scenarios/mujoco/mode_switch.toml"))

@@ -107,13 +107,13 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
     );
 }
 
-// The stance scenarios (stand, sway, push, stance avoidance, fall) and stepping in place run on
-// the estimate through Cassie's interface (`robot_io = "cassie"`: quantised encoders, filtered
-// velocities, the 3 ms torque delay, the VN-100's errors), as the robot would; stepping in place
-// on the true state uses it too. Walking, the obstacle scenarios and the mode switch still use the
-// ideal interface and the true state: through Cassie's interface walking forward falls from the
-// motors' speed-dependent torque limit, sideways is 13 % fast, the mode switch does not return to standing and the
-// obstacle scenarios survive in 2-3 of 6 sweep variants (README, "Whole-body control").
+// The stance scenarios (stand, sway, push, stance avoidance, fall), stepping in place and the mode
+// switch run on the estimate through Cassie's interface (`robot_io = "cassie"`: quantised
+// encoders, filtered velocities, the 3 ms torque delay, the VN-100's errors), as the robot would;
+// stepping in place on the true state uses it too. Walking and the obstacle scenarios still use
+// the ideal interface and the true state: through Cassie's interface walking forward falls from
+// the motors' speed-dependent torque limit, sideways is 13 % fast, and the obstacle scenarios
+// survive in 1-2 of 5 sweep variants (README, "Whole-body control").
 
 #[test]
 fn stance_scenarios_use_the_robots_interface_and_its_estimate() {
@@ -124,6 +124,7 @@ fn stance_scenarios_use_the_robots_interface_and_its_estimate() {
         "stance_avoid",
         "fall",
         "step_in_place",
+        "mode_switch",
     ] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../specs/scenarios/mujoco")
@@ -316,22 +317,25 @@ fn switches_to_stepping_to_avoid_and_back_to_standing() {
     assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // Stand -> step when rho_input crosses theta_ub (measured 4.0 s; reduced model 4.4 s), then
-    // step -> stand once the obstacle has passed (measured 10.4 s; reduced 12.4 s), and the run
-    // ends standing.
-    //
-    // That last part is fragile: the stepping in place leaves the feet 7 cm apart, and on that
-    // stance the OSC does not realise the planned CoP (measured at 11.2 s of a run that drifted:
-    // planned y 0.045, realised 0.012 from equal foot loads). With the active set on the MPC
-    // alone the nominal run drifted and stepped again at 11.5 s; `cassie-avoid sweep` shows such
-    // variants. README, "Not yet".
+    // On the estimate through Cassie's interface. Stand -> step when rho_input crosses theta_ub
+    // (measured 4.3 s; reduced model 4.4 s), then step -> stand once the obstacle has passed
+    // (measured 9.1 s after 12 steps; reduced 9.2 s), and nothing more: the run ends standing,
+    // with no second stepping episode (`cassie-avoid sweep`: 6 of 6 variants switch exactly
+    // twice).
     let sw = &s.mode_switches;
-    assert!(sw.len() >= 2, "{sw:?}");
+    assert_eq!(sw.len(), 2, "{sw:?}");
     assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
     assert!((3.0..6.0).contains(&sw[0].t_s), "{sw:?}");
     assert_eq!((sw[1].from, sw[1].to), (Mode::Step, Mode::Stand), "{sw:?}");
-    assert!((8.0..13.0).contains(&sw[1].t_s), "{sw:?}");
-    let last = sw.last().expect("two switches");
-    assert_eq!((last.from, last.to), (Mode::Step, Mode::Stand), "{sw:?}");
+    assert!((7.0..13.0).contains(&sw[1].t_s), "{sw:?}");
     assert!(s.max_rho_input > s.theta_ub);
+    assert_eq!(s.state_source, "estimated");
+    assert_eq!(s.robot_io, Some("cassie"));
+    // Measured 0.008 / 0.016 m/s RMS; bound 0.05 m/s, the walking target.
+    assert!(
+        wb.estimator_heading_vel_rms_error_mps[0] < 0.05
+            && wb.estimator_heading_vel_rms_error_mps[1] < 0.05,
+        "{:?}",
+        wb.estimator_heading_vel_rms_error_mps
+    );
 }
