@@ -458,21 +458,13 @@ fn mujoco_wheel(root: &Path) -> Result<(PathBuf, &'static str), Error> {
     }
     // Download into a scratch folder, then move the finished wheel into the cache.
     let incoming = cache.join("incoming");
-    let _ = fs::remove_dir_all(&incoming);
-    fs::create_dir_all(&incoming)
-        .map_err(|e| Error::new(step, format!("cannot create {}: {e}", incoming.display())))?;
-    report(
+    pip_download(
         step,
-        &format!("downloading mujoco=={MUJOCO_VERSION} wheel from PyPI"),
-    );
-    run_captured(
-        step,
-        Command::new(python())
-            .args(["-m", "pip", "download", "--no-deps", "--only-binary=:all:"])
-            .args(["--disable-pip-version-check", "--no-input", "--quiet"])
-            .arg(format!("mujoco=={MUJOCO_VERSION}"))
-            .arg("-d")
-            .arg(&incoming),
+        python(),
+        &format!("mujoco=={MUJOCO_VERSION}"),
+        "--only-binary=:all:",
+        "wheel",
+        &incoming,
     )?;
     let downloaded = find(&incoming).ok_or_else(|| {
         Error::new(
@@ -489,6 +481,36 @@ fn mujoco_wheel(root: &Path) -> Result<(PathBuf, &'static str), Error> {
         .map_err(|e| Error::new(step, format!("cannot move wheel into cache: {e}")))?;
     let _ = fs::remove_dir_all(&incoming);
     Ok((wheel, "downloaded"))
+}
+
+/// Downloads `requirement` alone (no dependencies) from PyPI with `python`'s pip into a fresh
+/// `incoming` folder; `binary` picks the wheel (`--only-binary=:all:`) or the sdist
+/// (`--no-binary=:all:`), `kind` names it in the progress line.
+fn pip_download(
+    step: &str,
+    python: OsString,
+    requirement: &str,
+    binary: &str,
+    kind: &str,
+    incoming: &Path,
+) -> Result<(), Error> {
+    let _ = fs::remove_dir_all(incoming);
+    fs::create_dir_all(incoming)
+        .map_err(|e| Error::new(step, format!("cannot create {}: {e}", incoming.display())))?;
+    report(
+        step,
+        &format!("downloading the {requirement} {kind} from PyPI"),
+    );
+    run_captured(
+        step,
+        Command::new(python)
+            .args(["-m", "pip", "download", "--no-deps", binary])
+            .args(["--disable-pip-version-check", "--no-input", "--quiet"])
+            .arg(requirement)
+            .arg("-d")
+            .arg(incoming),
+    )?;
+    Ok(())
 }
 
 /// Makes sure every shared object libmujoco needs at load time resolves (`ldd`), installing
@@ -675,21 +697,13 @@ fn step_daqp_source(root: &Path) -> Result<(), Error> {
         "cached"
     } else {
         let incoming = cache.join("incoming-daqp");
-        let _ = fs::remove_dir_all(&incoming);
-        fs::create_dir_all(&incoming)
-            .map_err(|e| Error::new(step, format!("cannot create {}: {e}", incoming.display())))?;
-        report(
+        pip_download(
             step,
-            &format!("downloading the daqp=={DAQP_VERSION} sdist from PyPI"),
-        );
-        run_captured(
-            step,
-            Command::new(root.join(".deps/venv/bin/python"))
-                .args(["-m", "pip", "download", "--no-deps", "--no-binary=:all:"])
-                .args(["--disable-pip-version-check", "--no-input", "--quiet"])
-                .arg(format!("daqp=={DAQP_VERSION}"))
-                .arg("-d")
-                .arg(&incoming),
+            root.join(".deps/venv/bin/python").into(),
+            &format!("daqp=={DAQP_VERSION}"),
+            "--no-binary=:all:",
+            "sdist",
+            &incoming,
         )?;
         fs::rename(incoming.join(&name), &sdist).map_err(|e| {
             Error::new(
