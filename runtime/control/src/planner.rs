@@ -387,8 +387,8 @@ pub struct Planner {
     allow_return_to_stand: bool,
     lateral_reference: LateralReference,
     return_hold: usize,
-    /// Position `Command::Hold` holds: the start CoM, then the centre of the support where the
-    /// robot stood again after stepping.
+    /// Position `Command::Hold` holds: the start CoM; after stepping, the point where the robot
+    /// stood again, moving to its support's centre (`recentre`).
     hold_point: [f64; 2],
     /// After standing again: the support centre the hold point moves to, and the time of the
     /// last move.
@@ -758,6 +758,15 @@ impl Planner {
         }
     }
 
+    /// The monitor's support: the centre of [`Self::monitor_feet`] and its CoP box half-size.
+    fn monitor_support(&self) -> ([f64; 2], [f64; 2]) {
+        let [a, b] = self.monitor_feet();
+        (
+            [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0],
+            self.stand_cop_box((a[1] - b[1]).abs()),
+        )
+    }
+
     /// The point a `Command::Hold` reference holds for solver `which` from state `x0`. While
     /// stepping, the monitor judges whether the robot can stop on *its* support, so it holds the
     /// point where the CoM would come to rest there: the capture point `p + v / omega`, clamped
@@ -772,9 +781,7 @@ impl Planner {
         if !(matches!(which, Which::Stand) && self.gait.mode == Mode::Step) {
             return self.hold_point;
         }
-        let [a, b] = self.monitor_feet();
-        let c = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
-        let bx = self.stand_cop_box((a[1] - b[1]).abs());
+        let (c, bx) = self.monitor_support();
         let w = mpc::STAND.omega2.sqrt();
         let cp = [x0[0] + x0[1] / w, x0[2] + x0[3] / w];
         [
@@ -808,9 +815,7 @@ impl Planner {
 
     fn solve_stand(&mut self, t_s: f64, x0: [f64; 4], tracks: &Tracks, command: &Command) -> bool {
         self.fill_common(Which::Stand, t_s, x0, None, tracks, command);
-        let [a, b] = self.monitor_feet();
-        self.stand.input.foot = [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
-        self.stand.input.u_off = self.stand_cop_box((a[1] - b[1]).abs());
+        (self.stand.input.foot, self.stand.input.u_off) = self.monitor_support();
         let res = self.stand.solve();
         self.record(Which::Stand, &res)
     }
