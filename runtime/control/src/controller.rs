@@ -31,7 +31,9 @@
 //!
 //! A run that starts stepping begins with a weight shift in double support
 //! ([`GAIT_INITIATION_S`]) toward the first stance foot, which the planner fixes at rest; the
-//! step clock starts after it.
+//! step clock starts after it. A switch from standing to stepping does the same when the CoM
+//! would fall away from the chosen stance foot ([`SWITCH_SHIFT_COP_FRACTION`]): it lifts the
+//! swing foot once the CoM's lateral capture point is where the stepping orbit has it.
 //!
 //! The first tick initialises (estimator from the first measurements, posture, the planner's
 //! hold point and feet, the first stance) and may take a few milliseconds; every later tick
@@ -79,6 +81,13 @@ pub const SINGLE_SUPPORT_COM_WEIGHT: [f64; 2] = [COM_WEIGHT[0], 0.0];
 pub const GAIT_INITIATION_S: f64 = 0.3;
 /// CoM speed toward the first stance foot at the end of the weight shift, m/s.
 pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
+/// A switch from standing to stepping lifts the swing foot only once the CoM would not fall
+/// away from the stance foot: otherwise it first shifts its weight in double support, the CoP
+/// this fraction of the way from the stance foot to the swing foot, for at most
+/// [`GAIT_INITIATION_S`]. Lifting at once after a forward push (MuJoCo, 50 N x 0.2 s, on the
+/// estimate) left the CoM 14 cm beside the lone stance foot at rest: it reached 0.9 m/s toward
+/// the swing side within the first step, and the robot fell two steps later.
+pub const SWITCH_SHIFT_COP_FRACTION: f64 = 0.75;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 /// Plan requests remembered while unanswered (real time can post before the last is answered).
@@ -333,6 +342,37 @@ struct Start {
     initiation: Option<f64>,
 }
 
+/// A weight shift in double support before the first step after a switch to stepping (see
+/// [`SWITCH_SHIFT_COP_FRACTION`]): the step clock and the plan requests wait while it runs.
+#[derive(Debug, Clone, Copy)]
+struct WeightShift {
+    t0: f64,
+    /// Lateral stance and swing foot positions (y).
+    stance_y: f64,
+    swing_y: f64,
+}
+
+impl WeightShift {
+    /// The lateral capture point's distance from the stance foot toward the swing foot that the
+    /// periodic stepping gait has at lift-off: for the LIPM orbit with the CoM halfway between
+    /// feet `w` apart at each touchdown, `d = w / 2` and `v = omega d tanh(omega T / 2)`, so
+    /// `xi = d - v / omega = d (1 - tanh(omega T / 2))` (5.7 cm for 0.27 m, 0.4 s, 0.9 m).
+    fn orbit_capture_offset(&self, omega: f64) -> f64 {
+        let d = 0.5 * (self.swing_y - self.stance_y).abs();
+        d * (1.0 - (0.5 * omega * Gait::step_period_s()).tanh())
+    }
+
+    /// The lateral capture point (`y + vy / omega`) from the stance foot toward the swing foot.
+    fn capture_offset(&self, y: f64, vy: f64, omega: f64) -> f64 {
+        (y + vy / omega - self.stance_y) * (self.swing_y - self.stance_y).signum()
+    }
+
+    /// The CoM would fall away from the stance foot faster than the gait's orbit does.
+    fn needed(&self, y: f64, vy: f64, omega: f64) -> bool {
+        self.capture_offset(y, vy, omega) > self.orbit_capture_offset(omega)
+    }
+}
+
 /// The swing foot: side, trajectory of its centre, toe and heel offsets from the centre.
 #[derive(Debug, Clone, Copy)]
 struct Swing {
@@ -375,6 +415,8 @@ pub struct Controller {
     overdue_since: Option<f64>,
     /// The swing foot detected on the ground before the step period ended (double support).
     landed_early: Option<Side>,
+    /// The weight shift under way after a switch to stepping.
+    shift: Option<WeightShift>,
 }
 
 impl Controller {
@@ -412,6 +454,7 @@ impl Controller {
             contact: SpringContact::default(),
             overdue_since: None,
             landed_early: None,
+            shift: None,
             config,
         })
     }
@@ -579,9 +622,26 @@ impl Controller {
             self.overdue_since.get_or_insert(t_s);
         }
 
+        // A weight shift after a switch ends once the CoM would stay with the stance foot (or
+        // at its time limit): the reference goes on from the measured state under the shift's
+        // CoP until the plan asked for now lifts the swing foot.
+        let omega = self.omega;
+        if let Some(sh) = self.shift
+            && (!sh.needed(com_c[1], comv_c[1], omega) || t_s - sh.t0 >= GAIT_INITIATION_S)
+        {
+            self.shift = None;
+            self.replan = true;
+            if let Some(seg) = &mut self.segment {
+                *seg = Segment {
+                    t0: t_s,
+                    x0: [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]],
+                    cop: seg.cop,
+                };
+            }
+        }
+
         // 3. Reference: gait initiation, sway, or the MPC's CoP through the LIPM; a new plan is
         // asked for every MPC period and after a touchdown.
-        let omega = self.omega;
         let t_run = t_s - start.t0;
         let initiating = start.initiation.is_some() && t_run < GAIT_INITIATION_S;
         let (com_ref, com_vel_ref, com_acc_ref, cop) = if let Some(dir) = start.initiation
@@ -606,7 +666,8 @@ impl Controller {
             // and replanning it would move a foot that is down (measured: replanning during the
             // double support cost 10-20 % of the walking speed). The current segment, under the
             // stance foot, continues; the next MPC tick starts the next step.
-            let paused = self.overdue_since.is_some() || self.landed_early.is_some();
+            let paused =
+                self.overdue_since.is_some() || self.landed_early.is_some() || self.shift.is_some();
             let due = tick.is_multiple_of(MPC_EVERY_TICKS) && !paused;
             if (due || (self.segment.is_none() && self.latest.is_none()) || self.replan)
                 && !self.planner_lost
@@ -698,7 +759,7 @@ impl Controller {
             .finish_tick(safety, Some(&out.tau), input.robot);
 
         // The step clock starts with the first step, after the weight shift.
-        if !initiating {
+        if !initiating && self.shift.is_none() {
             self.gait.advance_clock_until_touchdown(dt);
         }
 
@@ -825,6 +886,7 @@ impl Controller {
         self.contact = SpringContact::default();
         self.overdue_since = None;
         self.landed_early = None;
+        self.shift = None;
         self.rho = 0.0;
     }
 
@@ -936,7 +998,9 @@ impl Controller {
         };
         // A touchdown since the request makes the plan stale: the touchdown has asked for a new
         // one already.
-        if p.gait_epoch != self.gait.epoch {
+        // So does a weight shift under way: the request was made before it began (none is
+        // made during it).
+        if p.gait_epoch != self.gait.epoch || self.shift.is_some() {
             return (Some(telemetry), None, waited_us);
         }
         let g = response.gait;
@@ -963,6 +1027,35 @@ impl Controller {
             cop: out.cop,
         });
         let t_ctrl = self.osc.dynamics(q, v);
+        if let Some(sw) = out.switch
+            && sw.from == Mode::Stand
+            && sw.to == Mode::Step
+            && self.swing.is_none()
+        {
+            let (com, comv) = com_state(t_ctrl, v);
+            let stance = self.gait.stance;
+            let shift = WeightShift {
+                t0: t_s,
+                stance_y: self.gait.feet[stance.index()][1],
+                swing_y: self.gait.feet[stance.other().index()][1],
+            };
+            if shift.needed(com[1], comv[1], self.omega) {
+                // Double support under a CoP toward the swing foot (the CoM accelerates toward
+                // the stance foot) and at the capture point along x (the CoM comes to rest).
+                self.shift = Some(shift);
+                self.gait.t_in_step = 0.0;
+                self.segment = Some(Segment {
+                    t0: t_s,
+                    x0: [[com[0], comv[0]], [com[1], comv[1]]],
+                    cop: [
+                        com[0] + comv[0] / self.omega,
+                        shift.stance_y
+                            + SWITCH_SHIFT_COP_FRACTION * (shift.swing_y - shift.stance_y),
+                    ],
+                });
+                return (Some(telemetry), out.switch, waited_us);
+            }
+        }
         if self.gait.mode == Mode::Step && self.landed_early.is_none() {
             let side = self.gait.stance.other();
             let target = self.gait.next_foothold;
@@ -1129,4 +1222,41 @@ pub fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
         a + (b - a) * 0.5 * (1.0 - s.cos()),
         (b - a) * 0.5 * s.sin() * std::f64::consts::PI / duration,
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lift-off state the weight shift aims for is on the LIPM's stepping-in-place orbit:
+    /// from it, one step period over the stance foot brings the CoM back to where it lifted,
+    /// moving the other way (the mirror image), so each step repeats the last.
+    #[test]
+    fn the_shift_aims_at_the_stepping_orbit() {
+        let omega = cassie_generated::mpc::STAND.omega2.sqrt();
+        let shift = WeightShift {
+            t0: 0.0,
+            stance_y: -0.135,
+            swing_y: 0.135,
+        };
+        let d = 0.135;
+        let t = Gait::step_period_s();
+        let v = omega * d * (0.5 * omega * t).tanh();
+        // Stance foot at the origin, swing side +y: the CoM halfway, moving toward the stance.
+        let (y, vy) = lipm_flow(omega, t, d, -v, 0.0);
+        assert!((y - d).abs() < 1e-12 && (vy - v).abs() < 1e-12, "{y} {vy}");
+        let xi = shift.capture_offset(shift.stance_y + d, -v, omega);
+        assert!((xi - shift.orbit_capture_offset(omega)).abs() < 1e-12);
+        // At rest halfway between the feet the CoM would fall away: a shift is needed; moving
+        // toward the stance foot faster than the orbit does, none is.
+        assert!(shift.needed(0.0, 0.0, omega));
+        assert!(!shift.needed(0.0, -1.1 * omega * d, omega));
+        // Mirrored (stance on the left) the same.
+        let m = WeightShift {
+            t0: 0.0,
+            stance_y: 0.135,
+            swing_y: -0.135,
+        };
+        assert!(m.needed(0.0, 0.0, omega) && !m.needed(0.0, 1.1 * omega * d, omega));
+    }
 }
