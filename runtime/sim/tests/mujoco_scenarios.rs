@@ -107,8 +107,9 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
     );
 }
 
-// The stance scenarios (stand, sway, push, stance avoidance, fall), stepping in place and the mode
-// switch run on the estimate through Cassie's interface (`robot_io = "cassie"`: quantised
+// The stance scenarios (stand, sway, push, stance avoidance, fall), stepping in place, the mode
+// switch and its mirror, the paper's two hardware setups (Fig. 8A/B) and the pushes taken by
+// stepping run on the estimate through Cassie's interface (`robot_io = "cassie"`: quantised
 // encoders, filtered velocities, the 3 ms torque delay, the VN-100's errors), as the robot would;
 // stepping in place on the true state uses it too. Walking and the obstacle scenarios still use
 // the ideal interface and the true state: through Cassie's interface walking forward falls from
@@ -125,6 +126,11 @@ fn stance_scenarios_use_the_robots_interface_and_its_estimate() {
         "fall",
         "step_in_place",
         "mode_switch",
+        "mode_switch_mirror",
+        "hardware_small_radius",
+        "hardware_large_radius",
+        "push_step_lateral",
+        "push_step_forward",
     ] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../specs/scenarios/mujoco")
@@ -309,28 +315,40 @@ fn steps_around_two_crossing_obstacles_and_back_to_the_target() {
     assert!(d < 0.35, "final CoM {:?}", s.final_com_m);
 }
 
+/// Stand -> step once rho_input crosses theta_ub (within `step_from_s`), then step -> stand
+/// (within `stand_from_s`), and nothing more: the run ends standing, with no second stepping
+/// episode. On the estimate through Cassie's interface.
+fn assert_steps_and_stands_again(
+    s: &Summary,
+    step_from_s: std::ops::Range<f64>,
+    stand_from_s: std::ops::Range<f64>,
+) {
+    let sw = &s.mode_switches;
+    assert_eq!(sw.len(), 2, "{}: {sw:?}", s.scenario);
+    assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
+    assert!(step_from_s.contains(&sw[0].t_s), "{sw:?}");
+    assert_eq!((sw[1].from, sw[1].to), (Mode::Step, Mode::Stand), "{sw:?}");
+    assert!(stand_from_s.contains(&sw[1].t_s), "{sw:?}");
+    assert!(s.max_rho_input > s.theta_ub);
+    assert!(
+        s.simulated_s > s.duration_s - 0.01,
+        "ended at {} s",
+        s.simulated_s
+    );
+    assert_eq!(s.state_source, "estimated");
+    assert_eq!(s.robot_io, Some("cassie"));
+}
+
 #[test]
 fn switches_to_stepping_to_avoid_and_back_to_standing() {
     let s = run("mode_switch");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
-    assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // On the estimate through Cassie's interface. Stand -> step when rho_input crosses theta_ub
-    // (measured 4.3 s; reduced model 4.4 s), then step -> stand once the obstacle has passed
-    // (measured 9.1 s after 12 steps; reduced 9.2 s), and nothing more: the run ends standing,
-    // with no second stepping episode (`cassie-avoid sweep`: 6 of 6 variants switch exactly
-    // twice).
-    let sw = &s.mode_switches;
-    assert_eq!(sw.len(), 2, "{sw:?}");
-    assert_eq!((sw[0].from, sw[0].to), (Mode::Stand, Mode::Step), "{sw:?}");
-    assert!((3.0..6.0).contains(&sw[0].t_s), "{sw:?}");
-    assert_eq!((sw[1].from, sw[1].to), (Mode::Step, Mode::Stand), "{sw:?}");
-    assert!((7.0..13.0).contains(&sw[1].t_s), "{sw:?}");
-    assert!(s.max_rho_input > s.theta_ub);
-    assert_eq!(s.state_source, "estimated");
-    assert_eq!(s.robot_io, Some("cassie"));
+    // Measured: stepping from 4.3 s (reduced model 4.4 s), standing again from 9.1 s after 12
+    // steps (reduced 9.2 s); `cassie-avoid sweep`: 6 of 6 variants switch exactly twice.
+    assert_steps_and_stands_again(&s, 3.0..6.0, 7.0..13.0);
     // Measured 0.008 / 0.016 m/s RMS; bound 0.05 m/s, the walking target.
     assert!(
         wb.estimator_heading_vel_rms_error_mps[0] < 0.05
@@ -338,4 +356,71 @@ fn switches_to_stepping_to_avoid_and_back_to_standing() {
         "{:?}",
         wb.estimator_heading_vel_rms_error_mps
     );
+}
+
+#[test]
+fn the_mirrored_mode_switch_stands_again_too() {
+    let s = run("mode_switch_mirror");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Measured: stepping from 3.7 s, standing again from 10.1 s after 16 steps; sweep 5 of 6
+    // (the 0.85 m pelvis falls at 6.5 s).
+    assert_steps_and_stands_again(&s, 3.0..6.0, 7.0..13.0);
+}
+
+/// Paper Fig. 8A: with the small danger radius (0.6 m) Cassie avoids in stance, never stepping.
+#[test]
+fn the_hardware_setup_with_the_small_radius_avoids_in_stance() {
+    let s = run("hardware_small_radius");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S1StanceAvoid, "fell: {:?}", wb.fall);
+    assert!(s.simulated_s > 15.99);
+    assert_eq!(s.steps_taken, 0);
+    assert!(s.mode_switches.is_empty(), "{:?}", s.mode_switches);
+    // The obstacle's surface passes within 0.2 m of the start CoM (its danger region overlaps
+    // the robot); measured 0.244 m.
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.21, "min clearance {clearance} m");
+    assert_eq!(s.state_source, "estimated");
+}
+
+/// Paper Fig. 8B: with the larger danger radius (0.8 m) stepping is triggered, and Cassie stands
+/// again once the obstacle has moved away.
+#[test]
+fn the_hardware_setup_with_the_large_radius_steps_and_stands_again() {
+    let s = run("hardware_large_radius");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
+    let clearance = s.min_clearance_m.expect("an obstacle was present");
+    assert!(clearance > 0.1, "min clearance {clearance} m");
+    // Measured: stepping from 5.5 s, standing again from 8.0 s after 6 steps; sweep 4 of 6
+    // (the 0.85 m pelvis collides at 8.7 s, the true state falls at 7.8 s).
+    assert_steps_and_stands_again(&s, 4.0..7.0, 6.5..12.0);
+}
+
+/// A lateral push the stance alone does not survive (70 N x 0.2 s; with stepping off it falls)
+/// is taken by stepping, and Cassie stands again.
+#[test]
+fn a_lateral_push_beyond_the_stance_is_recovered_by_stepping() {
+    let s = run("push_step_lateral");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    // Measured: stepping from 3.17 s (the push starts at 3.0 s), 2 steps, standing from 3.97 s;
+    // sweep 6 of 6.
+    assert_steps_and_stands_again(&s, 3.0..3.5, 3.5..8.0);
+    assert!(s.steps_taken >= 1, "{} steps", s.steps_taken);
+}
+
+/// A forward push (50 N x 0.2 s) makes rho_input cross theta_ub: Cassie shifts its weight onto
+/// the stance foot, steps and stands again.
+#[test]
+fn a_forward_push_steps_and_stands_again() {
+    let s = run("push_step_forward");
+    let wb = whole_body(&s);
+    assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
+    // Measured: stepping from 3.2 s, 4 steps, standing from 5.1 s; sweep 5 of 6 (the 0.85 m
+    // pelvis falls at 5.4 s).
+    assert_steps_and_stands_again(&s, 3.0..3.5, 3.5..9.0);
 }
