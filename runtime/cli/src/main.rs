@@ -48,6 +48,11 @@ enum Cmd {
     /// parallel; print each cell as it finishes, then ours beside the paper's; write
     /// table1.csv, table1.json, table1.png and cells/<cell>.json (each cell's summary).
     Table1(Table1Args),
+    /// Push the standing robot on the pelvis in each direction with each force (0.2 s at 3 s),
+    /// pushes in parallel; print each as it finishes, then the table (stance, stepped and stood
+    /// again, still stepping, fell) and the largest push survived per direction; write
+    /// pushes.csv, pushes.json, pushes.png and pushes/<push>.json (each push's summary).
+    Pushes(PushesArgs),
     /// Serve MuJoCo Cassie over Cassie's UDP protocol, as Agility's simulator does: lockstep by
     /// default (one 0.5 ms step per controller packet), or real time at 2 kHz.
     ///
@@ -123,6 +128,46 @@ struct Table1Args {
     /// Output directory (default: out/table1-<backend>).
     #[arg(long)]
     out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct PushesArgs {
+    /// Forces, N, comma-separated (default 50,100,150,200).
+    #[arg(long, value_name = "LIST", value_parser = parse_force_list)]
+    forces: Option<ForceList>,
+    /// Directions, comma-separated, of forward, backward, left, right (default all).
+    #[arg(long, value_name = "LIST", value_parser = parse_direction_list)]
+    directions: Option<DirectionList>,
+    /// Pushes run at once (default: the available cores).
+    #[arg(long, value_name = "N", value_parser = parse_jobs)]
+    jobs: Option<usize>,
+    /// The state the controller uses, overriding the scenario's `[mujoco] state`.
+    #[arg(long, value_parser = ["estimated", "ground_truth"])]
+    state: Option<String>,
+    /// Stance only: the planner never steps (`[planner] stepping = false`).
+    #[arg(long)]
+    stance_only: bool,
+    /// Another base scenario (MuJoCo, standing) instead of
+    /// specs/scenarios/mujoco/push_step_lateral.toml; its own pushes are replaced.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Output directory (default: out/pushes).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Clone)]
+struct ForceList(Vec<f64>);
+
+fn parse_force_list(s: &str) -> Result<ForceList, String> {
+    cassie_scenario::pushes::parse_forces(s).map(ForceList)
+}
+
+#[derive(Clone)]
+struct DirectionList(Vec<cassie_scenario::pushes::Direction>);
+
+fn parse_direction_list(s: &str) -> Result<DirectionList, String> {
+    cassie_scenario::pushes::parse_directions(s).map(DirectionList)
 }
 
 fn parse_jobs(s: &str) -> Result<usize, String> {
@@ -267,6 +312,7 @@ fn main() -> ExitCode {
         Cmd::Run(args) => run(args),
         Cmd::Sweep { scenario } => sweep(&scenario),
         Cmd::Table1(args) => table1(args),
+        Cmd::Pushes(args) => pushes(args),
         Cmd::SimServer(args) => sim_server(*args),
         Cmd::Control(args) => cassie_robot::cli::main_with(args),
     }
@@ -561,6 +607,103 @@ fn table1(args: Table1Args) -> ExitCode {
                 "wrote {} cell summaries in {}",
                 w.cell_summaries.len(),
                 out.join("cells").display()
+            );
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn pushes(args: PushesArgs) -> ExitCode {
+    use cassie_scenario::pushes as p;
+    let path = args
+        .scenario
+        .clone()
+        .unwrap_or_else(cassie_sim::pushes::scenario_path);
+    let mut base = match load(&path) {
+        Ok(sc) => sc,
+        Err(code) => return code,
+    };
+    if let Some(state) = &args.state {
+        base.mujoco.state = match state.as_str() {
+            "ground_truth" => cassie_scenario::scenario::StateSource::GroundTruth,
+            _ => cassie_scenario::scenario::StateSource::Estimated,
+        };
+    }
+    if args.stance_only {
+        base.allow_stepping = false;
+    }
+    let forces = args.forces.map_or_else(|| p::FORCES_N.to_vec(), |f| f.0);
+    let dirs = args
+        .directions
+        .map_or_else(|| p::DIRECTIONS.to_vec(), |d| d.0);
+    let cells = p::grid(&dirs, &forces);
+    if let Some(e) = cells.iter().find_map(|&c| p::push_scenario(&base, c).err()) {
+        eprintln!("error: {e}");
+        return ExitCode::from(2);
+    }
+    let jobs = args.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    });
+    let out = args.out.unwrap_or_else(|| PathBuf::from("out/pushes"));
+    let state = match base.mujoco.state {
+        cassie_scenario::scenario::StateSource::GroundTruth => "ground_truth",
+        cassie_scenario::scenario::StateSource::Estimated => "estimated",
+    };
+    let what = format!(
+        "{} (state {state}, robot I/O {}{}), {} pushes",
+        base.name,
+        base.mujoco.robot_io.as_str(),
+        if base.allow_stepping {
+            ""
+        } else {
+            ", stance only"
+        },
+        cells.len()
+    );
+    println!(
+        "pushes: {what} on {jobs} threads, {:.0} s simulated each",
+        base.duration_s
+    );
+    let start = std::time::Instant::now();
+    let results = cassie_sim::pushes::run_pushes(&base, &cells, jobs, |r, done, total| {
+        let mut stdout = std::io::stdout().lock();
+        let _ = writeln!(stdout, "{}", p::progress_line(r, done, total));
+        let _ = stdout.flush();
+    });
+    let results = match results {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: {e}");
+            if let cassie_sim::pushes::PushesError::Run { source, .. } = &e {
+                report(source);
+            }
+            return ExitCode::FAILURE;
+        }
+    };
+    let wall = start.elapsed().as_secs_f64();
+    let mut stdout = std::io::stdout().lock();
+    let _ = writeln!(stdout, "\nPushes, {what}:");
+    let _ = write!(stdout, "{}", p::table_text(&results));
+    let _ = writeln!(stdout, "wall clock {wall:.1} s on {jobs} threads");
+    let title = format!(
+        "Pushes — {} (state {state}, robot I/O {})",
+        base.name,
+        base.mujoco.robot_io.as_str()
+    );
+    match p::write_outputs(&out, &results, &title) {
+        Ok(w) => {
+            for f in [&w.csv, &w.json, &w.png] {
+                let _ = writeln!(stdout, "wrote {}", f.display());
+            }
+            let _ = writeln!(
+                stdout,
+                "wrote {} push summaries in {}",
+                w.summaries.len(),
+                out.join("pushes").display()
             );
             ExitCode::SUCCESS
         }

@@ -509,6 +509,18 @@ robot_io = "ideal"
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// The command exits 2 (bad input), without a panic, saying `says` on stderr.
+fn assert_rejected(args: &[&str], says: &str) {
+    let out = Command::new(binary()).args(args).output().unwrap();
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
+    assert!(
+        text(&out.stderr).contains(says),
+        "{args:?}: {}",
+        describe(&out)
+    );
+}
+
 /// `table1` on the reduced model, one theta_ub row: a progress line per cell, the table beside
 /// the paper's with the match count, and its files. Bad input exits 2 with a message: an
 /// unknown backend, zero jobs, a theta list that does not parse or is below theta_lb, `--state`
@@ -561,15 +573,89 @@ fn table1_runs_a_row_and_rejects_bad_input() {
             "--state applies to --backend mujoco only",
         ),
     ] {
-        let out = Command::new(binary()).args(args).output().unwrap();
-        assert_no_panic(&out);
-        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", describe(&out));
-        assert!(
-            text(&out.stderr).contains(says),
-            "{args:?}: {}",
-            describe(&out)
-        );
+        assert_rejected(args, says);
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `pushes` on MuJoCo Cassie (on the estimate through Cassie's interface, as the default base
+/// runs): 50 N forward and left, a progress line each, the table with the largest push survived,
+/// and its files. Measured: forward steps and stands again (T), left is taken in stance (S),
+/// as the scenario tests of those pushes assert. Bad input exits 2 with a message.
+#[test]
+fn pushes_runs_a_grid_and_rejects_bad_input() {
+    let dir = temp_dir("pushes");
+    let out = run(&[
+        "pushes".as_ref(),
+        "--forces".as_ref(),
+        "50".as_ref(),
+        "--directions".as_ref(),
+        "forward,left".as_ref(),
+        "--jobs".as_ref(),
+        "2".as_ref(),
+        "--out".as_ref(),
+        dir.as_os_str(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(0), "{}", describe(&out));
+    let stdout = text(&out.stdout);
+    assert_eq!(
+        stdout.lines().filter(|l| l.starts_with("[ ")).count(),
+        2,
+        "{stdout}"
+    );
+    let row = |name: &str| {
+        stdout
+            .lines()
+            .find(|l| l.starts_with(name) && !l.contains("N s):"))
+            .unwrap_or_else(|| panic!("no {name} row:\n{stdout}"))
+            .split_whitespace()
+            .nth(1)
+            .map(str::to_owned)
+    };
+    assert_eq!(row("forward").as_deref(), Some("T"), "{stdout}");
+    assert_eq!(row("left").as_deref(), Some("S"), "{stdout}");
+    assert!(stdout.contains("50 N (10 N s)"), "{stdout}");
+    for name in ["pushes.csv", "pushes.json", "pushes.png"] {
+        assert!(dir.join(name).is_file(), "{name} not written:\n{stdout}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("pushes.json")).unwrap()).unwrap();
+    let pushes = json.as_array().expect("a list of pushes");
+    assert_eq!(pushes.len(), 2);
+    assert_eq!(pushes[0]["direction"], "forward");
+    assert_eq!(pushes[0]["recovery"], "stepped_stood_again");
+    assert_eq!(pushes[0]["state_source"], "estimated");
+    assert!(
+        pushes[0]["time_to_stand_s"]
+            .as_f64()
+            .is_some_and(|t| t > 0.0)
+    );
+    assert!(
+        std::fs::read(dir.join("pushes.png"))
+            .unwrap()
+            .starts_with(PNG_MAGIC)
+    );
+    for (args, says) in [
+        (&["pushes", "--forces", "50,x"][..], "`x` in the force list"),
+        (&["pushes", "--forces", "0"][..], "out of range"),
+        (
+            &["pushes", "--directions", "up"][..],
+            "`up` is not a direction",
+        ),
+        (&["pushes", "--jobs", "0"][..], "jobs must be at least 1"),
+    ] {
+        assert_rejected(args, says);
+    }
+    // The reduced model takes no pushes: a clear error, before anything runs.
+    let lipm = dir.join("lipm.toml");
+    std::fs::write(
+        &lipm,
+        "name = \"lipm\"\nduration_s = 8.0\nbackend = \"lipm\"\nstart_mode = \"stand\"\n[command]\nkind = \"hold\"\n",
+    )
+    .unwrap();
+    let lipm = lipm.to_str().expect("a UTF-8 temp path");
+    assert_rejected(&["pushes", "--scenario", lipm], "backend = \"mujoco\"");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

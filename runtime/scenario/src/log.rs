@@ -117,3 +117,19 @@ pub struct RunLog {
     pub footholds: Vec<Foothold>,
     pub obstacles: Vec<ObstacleInfo>,
 }
+
+impl RunLog {
+    /// A log with no records (the paper's thresholds), for tests of what reads logs.
+    #[cfg(test)]
+    pub(crate) fn empty() -> RunLog {
+        RunLog {
+            scenario: String::new(),
+            theta_ub: 0.04,
+            theta_lb: 0.001,
+            has_plant: true,
+            records: vec![],
+            footholds: vec![],
+            obstacles: vec![],
+        }
+    }
+}

@@ -322,6 +322,37 @@ const FONT_CANDIDATES: &[&str] = &[
     "/usr/share/fonts/liberation-sans/LiberationSans-Regular.ttf",
 ];
 
+/// The files of a grid of runs (Table I, the push table) in `dir` (created if missing):
+/// `<stem>.csv` (`csv`), `<stem>.json` (`results`, a list) and `<sub>/<id>.json`, each run's
+/// whole summary. Returns the paths, in that order.
+pub fn write_grid_files<'a, T: serde::Serialize>(
+    dir: &Path,
+    stem: &str,
+    csv: &str,
+    results: &[T],
+    sub: &str,
+    summaries: impl IntoIterator<Item = (String, &'a crate::summary::Summary)>,
+) -> Result<(PathBuf, PathBuf, Vec<PathBuf>), ReportError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let csv_path = dir.join(format!("{stem}.csv"));
+    std::fs::write(&csv_path, csv).map_err(io_err(&csv_path))?;
+    let json = dir.join(format!("{stem}.json"));
+    let text = serde_json::to_string_pretty(results)
+        .map_err(|e| io_err(&json)(std::io::Error::other(e)))?;
+    std::fs::write(&json, text + "\n").map_err(io_err(&json))?;
+    let each = dir.join(sub);
+    std::fs::create_dir_all(&each).map_err(io_err(&each))?;
+    let mut written = Vec::new();
+    for (id, summary) in summaries {
+        let p = each.join(format!("{id}.json"));
+        let text = serde_json::to_string_pretty(summary)
+            .map_err(|e| io_err(&p)(std::io::Error::other(e)))?;
+        std::fs::write(&p, text + "\n").map_err(io_err(&p))?;
+        written.push(p);
+    }
+    Ok((csv_path, json, written))
+}
+
 /// Family name of every text style in the plots (and the MuJoCo snapshot strip's labels).
 pub const FONT: &str = "sans-serif";
 
@@ -1585,15 +1616,7 @@ mod tests {
     }
 
     fn empty_log() -> RunLog {
-        RunLog {
-            scenario: String::new(),
-            theta_ub: 0.04,
-            theta_lb: 0.001,
-            has_plant: true,
-            records: vec![],
-            footholds: vec![],
-            obstacles: vec![],
-        }
+        RunLog::empty()
     }
 
     fn assert_png(path: &Path) {

@@ -976,3 +976,34 @@ fn mpc_override(
         span,
     })
 }
+
+/// A command-line list of numbers: comma-separated, each finite, `valid` and given once, in
+/// the order given. `name` names the list in errors ("theta", "force"), `one(item)` one of its
+/// values ("theta_ub 0.05"), `expected` the valid range; `example` is a valid list.
+pub fn parse_number_list(
+    list: &str,
+    name: &str,
+    example: &str,
+    one: impl Fn(&str) -> String,
+    expected: &str,
+    valid: impl Fn(f64) -> bool,
+) -> Result<Vec<f64>, String> {
+    let mut out: Vec<f64> = Vec::new();
+    for item in list.split(',') {
+        let item = item.trim();
+        let x: f64 = item.parse().map_err(|_| {
+            format!("`{item}` in the {name} list is not a number (expected e.g. {example})")
+        })?;
+        if !(x.is_finite() && valid(x)) {
+            return Err(format!(
+                "{} is out of range (expected {expected})",
+                one(item)
+            ));
+        }
+        if out.contains(&x) {
+            return Err(format!("{} is given twice", one(item)));
+        }
+        out.push(x);
+    }
+    Ok(out)
+}

@@ -14,7 +14,7 @@ use plotters::style::text_anchor::{HPos, Pos, VPos};
 use serde::Serialize;
 
 use crate::log::Mode;
-use crate::report::{FONT, ReportError, ensure_font, io_err};
+use crate::report::{FONT, ReportError, ensure_font, write_grid_files};
 use crate::scenario::{MpcOverride, Scenario, Target};
 use crate::summary::{Event, EventKind, Outcome, Summary};
 use cassie_support::Tunable;
@@ -77,23 +77,14 @@ pub fn grid(thetas: &[f64]) -> Vec<Cell> {
 
 /// A `--theta` list: comma-separated thresholds in (0, 1] m, each once, e.g. `0.01,0.05`.
 pub fn parse_thetas(list: &str) -> Result<Vec<f64>, String> {
-    let mut out: Vec<f64> = Vec::new();
-    for item in list.split(',') {
-        let item = item.trim();
-        let x: f64 = item.parse().map_err(|_| {
-            format!("`{item}` in the theta list is not a number (expected e.g. 0.01,0.05,0.1,0.2)")
-        })?;
-        if !(x.is_finite() && x > 0.0 && x <= 1.0) {
-            return Err(format!(
-                "theta_ub {item} is out of range (expected a threshold in (0, 1] m)"
-            ));
-        }
-        if out.iter().any(|y| (y - x).abs() < SAME) {
-            return Err(format!("theta_ub {item} is given twice"));
-        }
-        out.push(x);
-    }
-    Ok(out)
+    crate::scenario::parse_number_list(
+        list,
+        "theta",
+        "0.01,0.05,0.1,0.2",
+        |item| format!("theta_ub {item}"),
+        "a threshold in (0, 1] m",
+        |x| x > 0.0 && x <= 1.0,
+    )
 }
 
 /// The scenario of one cell: `base` with theta_ub set and the standing MPC's `w_avoid` and
@@ -369,23 +360,14 @@ pub fn write_outputs(
     results: &[CellResult],
     title: &str,
 ) -> Result<Written, ReportError> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let csv = dir.join("table1.csv");
-    std::fs::write(&csv, csv_text(results)).map_err(io_err(&csv))?;
-    let json = dir.join("table1.json");
-    let text = serde_json::to_string_pretty(results)
-        .map_err(|e| io_err(&json)(std::io::Error::other(e)))?;
-    std::fs::write(&json, text + "\n").map_err(io_err(&json))?;
-    let cells = dir.join("cells");
-    std::fs::create_dir_all(&cells).map_err(io_err(&cells))?;
-    let mut cell_summaries = Vec::with_capacity(results.len());
-    for r in results {
-        let p = cells.join(format!("{}.json", r.cell().id()));
-        let text = serde_json::to_string_pretty(&r.summary)
-            .map_err(|e| io_err(&p)(std::io::Error::other(e)))?;
-        std::fs::write(&p, text + "\n").map_err(io_err(&p))?;
-        cell_summaries.push(p);
-    }
+    let (csv, json, cell_summaries) = write_grid_files(
+        dir,
+        "table1",
+        &csv_text(results),
+        results,
+        "cells",
+        results.iter().map(|r| (r.cell().id(), &r.summary)),
+    )?;
     let png = dir.join("table1.png");
     write_png(&png, results, title)?;
     Ok(Written {

@@ -1,15 +1,11 @@
 //! The paper's Table I run: every cell of a grid ([`cassie_scenario::table1`]) simulated on its
-//! own, in parallel on a pool of `jobs` threads. Each cell is an independent, deterministic run
-//! (its own plant, controller and MPC thread; nothing shared), so the table does not depend on
-//! the number of jobs or the order in which cells finish.
+//! own, in parallel on a pool of `jobs` threads ([`crate::parallel`]).
 
 use crate::RunError;
+use crate::parallel::ParallelError;
 use cassie_scenario::table1::{Cell, CellResult, cell_scenario};
 use cassie_scenario::{Backend, Scenario};
-use rayon::prelude::*;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::time::Instant;
 
 /// Why the table could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -38,9 +34,6 @@ pub fn scenario_path(backend: Backend) -> PathBuf {
     }
 }
 
-/// Stack of each worker thread: as much as a main thread gets.
-const WORKER_STACK: usize = 8 << 20;
-
 /// Runs every cell of `cells` from `base` on `jobs` threads and returns the results in the
 /// order of `cells`. `on_done(result, done, total)` is called as each cell finishes (from the
 /// worker that ran it). Every cell's scenario is built before any runs, so a bad cell fails
@@ -51,48 +44,24 @@ pub fn run_cells(
     jobs: usize,
     on_done: impl Fn(&CellResult, usize, usize) + Sync,
 ) -> Result<Vec<CellResult>, Table1Error> {
-    let scenarios: Vec<(Cell, Scenario)> = cells
+    let scenarios: Vec<Scenario> = cells
         .iter()
-        .map(|&c| cell_scenario(base, c).map(|s| (c, s)))
+        .map(|&c| cell_scenario(base, c))
         .collect::<Result<_, _>>()
         .map_err(Table1Error::Cell)?;
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(jobs.max(1))
-        .stack_size(WORKER_STACK)
-        .thread_name(|i| format!("table1-{i}"))
-        .build()
-        .map_err(|e| Table1Error::Pool {
-            jobs,
-            message: e.to_string(),
-        })?;
-    let done = AtomicUsize::new(0);
-    let total = cells.len();
-    pool.install(|| {
-        scenarios
-            .par_iter()
-            // One cell per task: cells take seconds each, and their costs differ (falls end early).
-            .with_max_len(1)
-            .map(|(cell, sc)| {
-                let r = run_cell(*cell, sc)?;
-                on_done(&r, done.fetch_add(1, Ordering::Relaxed) + 1, total);
-                Ok(r)
-            })
-            .collect()
+    crate::parallel::run_all(
+        &scenarios,
+        jobs,
+        "table1",
+        |i, summary, events, wall_s| CellResult::new(cells[i], summary, events, wall_s),
+        on_done,
+    )
+    .map_err(|e| match e {
+        ParallelError::Run { index, source } => Table1Error::Run {
+            theta_ub: cells[index].theta_ub,
+            w_avoid: cells[index].w_avoid,
+            source,
+        },
+        ParallelError::Pool { jobs, message } => Table1Error::Pool { jobs, message },
     })
-}
-
-/// Runs one cell's scenario (as [`cassie_scenario::table1::cell_scenario`] made it).
-pub fn run_cell(cell: Cell, sc: &Scenario) -> Result<CellResult, Table1Error> {
-    let start = Instant::now();
-    let (result, summary) = crate::simulate(sc, |_| {}).map_err(|source| Table1Error::Run {
-        theta_ub: cell.theta_ub,
-        w_avoid: cell.w_avoid,
-        source,
-    })?;
-    Ok(CellResult::new(
-        cell,
-        summary,
-        &result.events,
-        start.elapsed().as_secs_f64(),
-    ))
 }
