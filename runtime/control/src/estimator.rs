@@ -111,6 +111,51 @@ impl SpringContact {
 /// gate, 11 with a 2-sigma gate (4), 9 with the estimator before all four changes.
 pub const VELOCITY_GATE: f64 = 9.0;
 
+/// Gate lock-out: after this many consecutive updates (1 kHz) in which a flat foot was in
+/// contact but no foot's measurement passed the gate, a foot whose velocity innovation has
+/// stayed steady is taken to be static and the estimate wrong: its covariance is widened by the
+/// innovation and the measurement is taken. Without it, one corruption locks the filter out of
+/// every correct measurement until the covariance grows to admit them: a foot lifting off
+/// unnoticed in double support (MuJoCo, a 60 N forward push, weight shift before the first
+/// step) moved the velocity 0.76 m/s in 30 ms, and the stance foot's correct measurements were
+/// then rejected for 0.42 s, the error steady to 0.01 m/s throughout.
+pub const LOCKOUT_UPDATES: u32 = 20;
+
+/// The velocity innovation of a foot counts as steady over a lock-out when its standard
+/// deviation over the updates is at most this, m/s, per axis: twice the kinematic velocity
+/// noise ([`EstimatorParams::vel_std`] 0.05). A landing, bouncing or slipping foot's innovation
+/// changes by 0.3-3 m/s within that time.
+pub const LOCKOUT_STEADY_MPS: f64 = 0.1;
+
+/// Running mean and spread (Welford) of one foot's velocity innovation per axis over a
+/// lock-out.
+#[derive(Debug, Clone, Copy, Default)]
+struct Steady {
+    n: u32,
+    mean: [f64; 3],
+    m2: [f64; 3],
+}
+
+impl Steady {
+    fn add(&mut self, ev: [f64; 3]) {
+        self.n += 1;
+        let n = f64::from(self.n);
+        for ((e, mean), m2) in ev.iter().zip(&mut self.mean).zip(&mut self.m2) {
+            let d = e - *mean;
+            *mean += d / n;
+            *m2 += d * (e - *mean);
+        }
+    }
+
+    fn steady(&self) -> bool {
+        self.n >= LOCKOUT_UPDATES
+            && self
+                .m2
+                .iter()
+                .all(|m2| m2 / f64::from(self.n) <= LOCKOUT_STEADY_MPS.powi(2))
+    }
+}
+
 /// Gravity, world frame, m/s^2 (the model's, `cassie::GRAVITY`).
 const GRAVITY: [f64; 3] = cassie_generated::cassie::GRAVITY;
 
@@ -185,6 +230,8 @@ pub struct RejectCounts {
     /// or slipping; the point is re-anchored). Not counted in `total`: it is filtering, not bad
     /// input.
     pub gated: u64,
+    /// Gate lock-outs ended by a steady foot ([`LOCKOUT_UPDATES`]). Not counted in `total`.
+    pub lockouts: u64,
 }
 
 impl RejectCounts {
@@ -220,6 +267,10 @@ pub struct Estimator {
     /// Floor height per contact point (toe, heel of left, right foot), from the first anchors.
     ground_z: [Option<f64>; 4],
     rejects: RejectCounts,
+    /// Consecutive updates with a flat foot in contact and no measurement taken.
+    starved: u32,
+    /// Per foot: its velocity innovation over the current lock-out (flat and gated each update).
+    steady: [Steady; 2],
     /// Rotation about world z that removes the IMU's heading at start (w, x, y, z).
     heading_offset: [f64; 4],
     q_out: [f64; NQ],
@@ -258,6 +309,8 @@ impl Estimator {
             anchors: [[None; 2]; 2],
             ground_z: [None; 4],
             rejects: RejectCounts::default(),
+            starved: 0,
+            steady: [Steady::default(); 2],
             heading_offset: [1.0, 0.0, 0.0, 0.0],
             q_out: [0.0; NQ],
             v_out: [0.0; NV],
@@ -376,6 +429,8 @@ impl Estimator {
         self.tick.evaluate(&q, &v);
         let rp = self.params.pos_std.powi(2);
         let rv = self.params.vel_std.powi(2);
+        let mut taken = false;
+        let mut flat_gated = [false; 2];
         for (foot, &in_contact) in stance.iter().enumerate() {
             if !in_contact {
                 self.anchors[foot] = [None; 2];
@@ -445,17 +500,54 @@ impl Estimator {
             };
             // A foot whose measurement is implausible on any axis is not static (landing,
             // bouncing, slipping): skip it and re-anchor it when it is.
-            if !(0..3).all(|k| {
+            let ok = (0..3).all(|k| {
                 let (rp, rv) = r_axis(k);
                 self.innovation_ok(k, zp[k], zv[k], rp, rv)
-            }) {
+            });
+            // A flat foot gated for a whole lock-out with a steady innovation is static and
+            // the estimate is off (see LOCKOUT_UPDATES): widen the covariance by the mean
+            // innovation and take the measurement. (A gated foot is re-anchored where the
+            // estimate puts it, so its position innovation is small: the velocity decides.)
+            let ev: [f64; 3] = std::array::from_fn(|k| zv[k] - self.vel[k]);
+            let recover = !ok && !rocking && self.starved + 1 >= LOCKOUT_UPDATES && {
+                let mut st = self.steady[foot];
+                st.add(ev);
+                st.steady()
+            };
+            if recover {
+                let mean = self.steady[foot].mean;
+                for (k, m) in mean.iter().enumerate() {
+                    let ep = zp[k] - self.pos[k];
+                    self.cov[k][0] += ep * ep;
+                    self.cov[k][2] += m * m + ev[k] * ev[k];
+                }
+                self.rejects.lockouts += 1;
+            } else if !ok {
                 self.rejects.gated += 1;
                 self.anchors[foot] = [None; 2];
+                if !rocking {
+                    flat_gated[foot] = true;
+                    self.steady[foot].add(ev);
+                }
                 continue;
             }
             for k in 0..3 {
                 let (rp, rv) = r_axis(k);
                 self.kf_update(k, zp[k], zv[k], rp, rv);
+            }
+            taken = true;
+        }
+        // The lock-out runs while flat feet are gated and nothing is taken; a foot's steadiness
+        // is measured over the updates it was gated in a row.
+        if taken || !flat_gated.iter().any(|&g| g) {
+            self.starved = 0;
+            self.steady = [Steady::default(); 2];
+        } else {
+            self.starved += 1;
+            for (foot, &g) in flat_gated.iter().enumerate() {
+                if !g {
+                    self.steady[foot] = Steady::default();
+                }
             }
         }
         self.write_output();

@@ -275,6 +275,43 @@ fn estimator_tracks_a_free_fall_with_feet_in_contact() {
     assert!(pos_stance < 0.003 && pos_all < 0.003 && vel_stance < 0.1);
 }
 
+/// A velocity estimate knocked 0.5 m/s off while both feet stand still (started wrong with a
+/// tight covariance, as after an unnoticed lift-off) is rejected by every foot's gate; the
+/// lock-out ends once a foot's innovation has been steady for `LOCKOUT_UPDATES`, not when the
+/// covariance has grown enough to admit it.
+#[test]
+fn estimator_recovers_from_a_gate_lockout() {
+    use cassie_control::estimator::LOCKOUT_UPDATES;
+    let mut sim = load();
+    let (q0, mut v0) = sim.ground_truth();
+    v0[0] += 0.5;
+    let params = EstimatorParams {
+        init_vel_std: 0.01,
+        ..EstimatorParams::default()
+    };
+    let mut est = Estimator::with_params(&q0, &v0, params);
+    let mut err_at = Vec::new();
+    for _ in 0..100 {
+        sim.step_ms(&[0.0; NU]);
+        let (_, ve) = est.update(&sim.sensors(), [true; 2], 1e-3);
+        let (_, v) = sim.ground_truth();
+        err_at.push((ve[0] - v[0]).abs());
+    }
+    let r = est.rejects();
+    eprintln!(
+        "lock-out: x velocity error at 1, 10, 20, 30, 50, 100 ms: {:.3} {:.3} {:.3} {:.3} {:.3} {:.3}; {r:?}",
+        err_at[0], err_at[9], err_at[19], err_at[29], err_at[49], err_at[99]
+    );
+    // Locked out at first: the error stays (the gate admits 0.15 m/s at this covariance).
+    assert!(err_at[9] > 0.4, "{err_at:?}");
+    assert!(r.lockouts >= 1, "{r:?}");
+    // Measured: 0.5 m/s until the lock-out ends after LOCKOUT_UPDATES, then under 0.03 m/s
+    // (the feet of the limp robot slide a little). Without the recovery (LOCKOUT_UPDATES set
+    // beyond the run) the error stays 0.5 m/s for all 0.1 s.
+    let n = LOCKOUT_UPDATES as usize;
+    assert!(err_at[n + 5..].iter().all(|&e| e < 0.08), "{err_at:?}");
+}
+
 #[test]
 fn estimator_rejects_non_finite_sensors() {
     let mut sim = load();
