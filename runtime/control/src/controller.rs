@@ -84,10 +84,18 @@ pub const GAIT_INITIATION_SPEED_MPS: f64 = 0.15;
 /// A switch from standing to stepping lifts the swing foot only once the CoM would not fall
 /// away from the stance foot: otherwise it first shifts its weight in double support, the CoP
 /// this fraction of the way from the stance foot to the swing foot, for at most
-/// [`GAIT_INITIATION_S`]. Lifting at once after a forward push (MuJoCo, 50 N x 0.2 s, on the
+/// [`SWITCH_SHIFT_MAX_S`]. Lifting at once after a forward push (MuJoCo, 50 N x 0.2 s, on the
 /// estimate) left the CoM 14 cm beside the lone stance foot at rest: it reached 0.9 m/s toward
-/// the swing side within the first step, and the robot fell two steps later.
+/// the swing side within the first step, and the robot fell two steps later. With the CoP all
+/// the way on the swing foot the light foot leaves the ground (Fig. 8B on the true state fell
+/// in 5 of 6 sweep runs).
 pub const SWITCH_SHIFT_COP_FRACTION: f64 = 0.75;
+/// Longest weight shift at a switch, s. A push is what usually makes the switch, and the first
+/// step must come soon: against 0.3 s, the largest push survived on the estimate through
+/// Cassie's interface went forward 50 -> 70 N (sideways unchanged) and on the true state
+/// backward 50 -> 90 N (forward 100 -> 60 N, 100 N still survived); a pelvis-height sweep of
+/// nine scenarios on the estimate ended as they should in 49 of 72 runs against 48.
+pub const SWITCH_SHIFT_MAX_S: f64 = 0.15;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 /// Plan requests remembered while unanswered (real time can post before the last is answered).
@@ -627,7 +635,7 @@ impl Controller {
         // CoP until the plan asked for now lifts the swing foot.
         let omega = self.omega;
         if let Some(sh) = self.shift
-            && (!sh.needed(com_c[1], comv_c[1], omega) || t_s - sh.t0 >= GAIT_INITIATION_S)
+            && (!sh.needed(com_c[1], comv_c[1], omega) || t_s - sh.t0 >= SWITCH_SHIFT_MAX_S)
         {
             self.shift = None;
             self.replan = true;

@@ -420,7 +420,7 @@ fn a_forward_push_steps_and_stands_again() {
     let s = run("push_step_forward");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
-    // Measured: stepping from 3.2 s, 4 steps, standing from 5.1 s; sweep 5 of 6 (the 0.85 m
-    // pelvis falls at 5.4 s).
+    // Measured: stepping from 3.2 s, 7 steps, standing from 6.2 s; sweep 5 of 6 (the 0.85 m
+    // pelvis falls at 4.5 s).
     assert_steps_and_stands_again(&s, 3.0..3.5, 3.5..9.0);
 }
