@@ -267,9 +267,9 @@ pub struct Estimator {
     /// Floor height per contact point (toe, heel of left, right foot), from the first anchors.
     ground_z: [Option<f64>; 4],
     rejects: RejectCounts,
-    /// Consecutive updates with a flat foot in contact and no measurement taken.
-    starved: u32,
-    /// Per foot: its velocity innovation over the current lock-out (flat and gated each update).
+    /// Per foot: its velocity innovation over the current lock-out, the updates in a row in
+    /// which it was flat and gated and no foot's measurement was taken (so its count is the
+    /// lock-out's length so far).
     steady: [Steady; 2],
     /// Rotation about world z that removes the IMU's heading at start (w, x, y, z).
     heading_offset: [f64; 4],
@@ -309,7 +309,6 @@ impl Estimator {
             anchors: [[None; 2]; 2],
             ground_z: [None; 4],
             rejects: RejectCounts::default(),
-            starved: 0,
             steady: [Steady::default(); 2],
             heading_offset: [1.0, 0.0, 0.0, 0.0],
             q_out: [0.0; NQ],
@@ -509,7 +508,7 @@ impl Estimator {
             // innovation and take the measurement. (A gated foot is re-anchored where the
             // estimate puts it, so its position innovation is small: the velocity decides.)
             let ev: [f64; 3] = std::array::from_fn(|k| zv[k] - self.vel[k]);
-            let recover = !ok && !rocking && self.starved + 1 >= LOCKOUT_UPDATES && {
+            let recover = !ok && !rocking && {
                 let mut st = self.steady[foot];
                 st.add(ev);
                 st.steady()
@@ -539,15 +538,9 @@ impl Estimator {
         }
         // The lock-out runs while flat feet are gated and nothing is taken; a foot's steadiness
         // is measured over the updates it was gated in a row.
-        if taken || !flat_gated.iter().any(|&g| g) {
-            self.starved = 0;
-            self.steady = [Steady::default(); 2];
-        } else {
-            self.starved += 1;
-            for (foot, &g) in flat_gated.iter().enumerate() {
-                if !g {
-                    self.steady[foot] = Steady::default();
-                }
+        for (foot, &g) in flat_gated.iter().enumerate() {
+            if taken || !g {
+                self.steady[foot] = Steady::default();
             }
         }
         self.write_output();
