@@ -170,6 +170,19 @@ fn parse_direction_list(s: &str) -> Result<DirectionList, String> {
     cassie_scenario::pushes::parse_directions(s).map(DirectionList)
 }
 
+/// A `--state` value (clap admits only the names of `StateSource::NAMED`).
+fn state_arg(name: &str) -> cassie_scenario::scenario::StateSource {
+    cassie_scenario::scenario::StateSource::from_name(name)
+        .unwrap_or(cassie_scenario::scenario::StateSource::Estimated)
+}
+
+/// `--jobs`, or the available cores.
+fn jobs_or_cores(jobs: Option<usize>) -> usize {
+    jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
+    })
+}
+
 fn parse_jobs(s: &str) -> Result<usize, String> {
     match s.parse::<usize>() {
         Ok(0) => Err("jobs must be at least 1".into()),
@@ -538,10 +551,7 @@ fn table1(args: Table1Args) -> ExitCode {
             );
             return ExitCode::from(2);
         }
-        base.mujoco.state = match state.as_str() {
-            "ground_truth" => cassie_scenario::scenario::StateSource::GroundTruth,
-            _ => cassie_scenario::scenario::StateSource::Estimated,
-        };
+        base.mujoco.state = state_arg(state);
     }
     let thetas = args.theta.map_or_else(|| t1::THETA_UB.to_vec(), |t| t.0);
     let cells = t1::grid(&thetas);
@@ -552,17 +562,12 @@ fn table1(args: Table1Args) -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    });
+    let jobs = jobs_or_cores(args.jobs);
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!("out/table1-{}", args.backend)));
     let state = match backend {
-        cassie_scenario::Backend::Mujoco => match base.mujoco.state {
-            cassie_scenario::scenario::StateSource::GroundTruth => "ground_truth",
-            cassie_scenario::scenario::StateSource::Estimated => "estimated",
-        },
+        cassie_scenario::Backend::Mujoco => base.mujoco.state.name(),
         cassie_scenario::Backend::Lipm => "exact",
     };
     let what = format!(
@@ -628,10 +633,7 @@ fn pushes(args: PushesArgs) -> ExitCode {
         Err(code) => return code,
     };
     if let Some(state) = &args.state {
-        base.mujoco.state = match state.as_str() {
-            "ground_truth" => cassie_scenario::scenario::StateSource::GroundTruth,
-            _ => cassie_scenario::scenario::StateSource::Estimated,
-        };
+        base.mujoco.state = state_arg(state);
     }
     if args.stance_only {
         base.allow_stepping = false;
@@ -645,14 +647,9 @@ fn pushes(args: PushesArgs) -> ExitCode {
         eprintln!("error: {e}");
         return ExitCode::from(2);
     }
-    let jobs = args.jobs.unwrap_or_else(|| {
-        std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get)
-    });
+    let jobs = jobs_or_cores(args.jobs);
     let out = args.out.unwrap_or_else(|| PathBuf::from("out/pushes"));
-    let state = match base.mujoco.state {
-        cassie_scenario::scenario::StateSource::GroundTruth => "ground_truth",
-        cassie_scenario::scenario::StateSource::Estimated => "estimated",
-    };
+    let state = base.mujoco.state.name();
     let what = format!(
         "{} (state {state}, robot I/O {}{}), {} pushes",
         base.name,

@@ -114,6 +114,30 @@ pub enum StateSource {
     GroundTruth,
 }
 
+impl StateSource {
+    /// Every source with its name in scenario files, summaries and command lines.
+    pub const NAMED: [(&'static str, StateSource); 2] = [
+        ("estimated", StateSource::Estimated),
+        ("ground_truth", StateSource::GroundTruth),
+    ];
+
+    /// `estimated` or `ground_truth`.
+    pub fn name(self) -> &'static str {
+        match self {
+            StateSource::Estimated => "estimated",
+            StateSource::GroundTruth => "ground_truth",
+        }
+    }
+
+    /// The source of a name of [`Self::NAMED`].
+    pub fn from_name(name: &str) -> Option<StateSource> {
+        Self::NAMED
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, s)| *s)
+    }
+}
+
 /// The horizontal velocity the MPCs get as the LIPM state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MpcVelocity {
@@ -640,11 +664,8 @@ impl Controller {
             self.shift = None;
             self.replan = true;
             if let Some(seg) = &mut self.segment {
-                *seg = Segment {
-                    t0: t_s,
-                    x0: [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]],
-                    cop: seg.cop,
-                };
+                seg.t0 = t_s;
+                seg.x0 = [[com_c[0], comv_c[0]], [com_c[1], comv_c[1]]];
             }
         }
 

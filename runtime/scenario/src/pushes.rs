@@ -18,7 +18,7 @@ use crate::log::Mode;
 use crate::report::{FONT, ReportError, ensure_font, write_grid_files};
 use crate::scenario::{Backend, Push, Scenario};
 use crate::summary::{Event, Outcome, Summary};
-use crate::table1::{describe_event, outcome_name};
+use crate::table1::{describe_event, outcome_name, serde_name};
 
 /// When each push starts (the robot has settled by then), s.
 pub const PUSH_T_S: f64 = 3.0;
@@ -194,8 +194,10 @@ impl Recovery {
             summary.outcome,
             Outcome::F1Collision | Outcome::F2BalanceLost | Outcome::Incomplete
         );
+        if failed {
+            return Recovery::Fell;
+        }
         match summary.mode_switches.last() {
-            _ if failed => Recovery::Fell,
             None => Recovery::Stance,
             Some(s) if s.to == Mode::Stand => Recovery::SteppedStoodAgain,
             Some(_) => Recovery::StillStepping,
@@ -237,10 +239,11 @@ pub struct PushResult {
 impl PushResult {
     pub fn new(cell: PushCell, summary: Summary, events: &[Event], wall_s: f64) -> Self {
         let recovery = Recovery::of(&summary);
+        // Stood again: the last switch was to standing.
         let stood_again_t_s = summary
             .mode_switches
             .last()
-            .filter(|s| s.to == Mode::Stand && recovery == Recovery::SteppedStoodAgain)
+            .filter(|_| recovery == Recovery::SteppedStoodAgain)
             .map(|s| s.t_s);
         PushResult {
             direction: cell.direction,
@@ -251,11 +254,7 @@ impl PushResult {
             outcome: summary.outcome,
             steps_taken: summary.steps_taken,
             mode_switches: summary.mode_switches.len(),
-            first_step_t_s: summary
-                .mode_switches
-                .iter()
-                .find(|s| s.to == Mode::Step)
-                .map(|s| s.t_s),
+            first_step_t_s: summary.first_switch_to(Mode::Step),
             stood_again_t_s,
             time_to_stand_s: stood_again_t_s.map(|t| t - PUSH_T_S),
             max_rho_input: summary.max_rho_input,
@@ -393,10 +392,7 @@ pub fn csv_text(results: &[PushResult]) -> String {
     let mut s = String::from(CSV_HEADER);
     s.push('\n');
     for r in results {
-        let recovery = serde_json::to_value(r.recovery)
-            .ok()
-            .and_then(|v| v.as_str().map(str::to_owned))
-            .unwrap_or_default();
+        let recovery = serde_name(&r.recovery).unwrap_or_default();
         let _ = writeln!(
             s,
             "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3}",

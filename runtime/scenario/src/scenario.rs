@@ -820,10 +820,7 @@ fn mujoco(c: &mut Checker, m: &RawMujoco) -> MujocoOptions {
             st,
             "mujoco.state",
             "\"estimated\" or \"ground_truth\"",
-            &[
-                ("estimated", StateSource::Estimated),
-                ("ground_truth", StateSource::GroundTruth),
-            ],
+            &StateSource::NAMED,
         );
     }
     if let Some(mv) = &m.mpc_velocity {

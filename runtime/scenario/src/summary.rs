@@ -262,6 +262,16 @@ pub struct Summary {
     pub safety: Option<SafetySummary>,
 }
 
+impl Summary {
+    /// When the run first switched to `mode`.
+    pub fn first_switch_to(&self, mode: Mode) -> Option<f64> {
+        self.mode_switches
+            .iter()
+            .find(|s| s.to == mode)
+            .map(|s| s.t_s)
+    }
+}
+
 /// What the OS granted the control thread (`cassie-control`).
 #[derive(Debug, Clone, Serialize, PartialEq, Eq)]
 pub struct RealtimeSetup {

@@ -129,12 +129,17 @@ pub fn cell_scenario(base: &Scenario, cell: Cell) -> Result<Scenario, String> {
     Ok(sc)
 }
 
+/// The name serde gives a unit variant (what the JSON files hold), if it is a string.
+pub fn serde_name<T: Serialize>(v: &T) -> Option<String> {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => Some(s),
+        _ => None,
+    }
+}
+
 /// The name `summary.json` gives an outcome (`S1_stance_avoid`, ...).
 pub fn outcome_name(o: Outcome) -> String {
-    match serde_json::to_value(o) {
-        Ok(serde_json::Value::String(s)) => s,
-        _ => o.code().to_string(),
-    }
+    serde_name(&o).unwrap_or_else(|| o.code().to_string())
 }
 
 /// One line for a run's first failure event (the one that decides F1 / F2).
@@ -200,11 +205,7 @@ impl CellResult {
             min_clearance_m: summary.min_clearance_m,
             min_clearance_t_s: summary.min_clearance_t_s,
             max_rho_input: summary.max_rho_input,
-            first_step_t_s: summary
-                .mode_switches
-                .iter()
-                .find(|s| s.to == Mode::Step)
-                .map(|s| s.t_s),
+            first_step_t_s: summary.first_switch_to(Mode::Step),
             mode_switches: summary.mode_switches.len(),
             steps_taken: summary.steps_taken,
             first_collision_t_s: summary.first_collision_t_s,

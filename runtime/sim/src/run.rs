@@ -64,10 +64,7 @@ pub fn summarize(sc: &Scenario, result: &RunResult) -> Summary {
     let per_tick = report::solve_time_stats(&result.log);
     let mut s = summary::summarize(result, sc.duration_s, !sc.obstacles.is_empty(), per_tick);
     if sc.backend == BackendKind::Mujoco {
-        s.state_source = match sc.mujoco.state {
-            cassie_control::StateSource::Estimated => "estimated",
-            cassie_control::StateSource::GroundTruth => "ground_truth",
-        };
+        s.state_source = sc.mujoco.state.name();
         s.robot_io = Some(sc.mujoco.robot_io.as_str());
     } else {
         // The reduced model's planner reads the plant's exact state.
