@@ -12,7 +12,10 @@
 //! and the IPM always start cold) and as a *warm sequence* (QPs in order, each warm-started from
 //! the previous solution where the method supports it: OSQP `warm_start`, the IPM's
 //! `IpmSettings::warm_start`, the active set's previous working set, shifted by a node where the
-//! closed loop told its solver the horizon advanced). Accuracy columns compare every solver's objective with
+//! closed loop told its solver the horizon advanced). Every pass over a sequence starts from
+//! fresh solvers, so each pass sees what the closed loop sees (a cold first QP, then warm
+//! ones); carrying the state over would add a jump from the sequence's last QP back to its
+//! first, which made the step MPCs' worst warm solves (22-34 factorisations). Accuracy columns compare every solver's objective with
 //! Clarabel's, and give the generated solution's primal residual and duality gap on the
 //! original data (the 1e-6 bounds).
 //!
@@ -21,7 +24,7 @@
 //! `MPC_QP_ONLY=generated` times only the generated solvers (`=active` only the active set),
 //! `MPC_QP_AS_MAX_ITER=k` caps the active-set iterations before the fallback
 //! (`MPC_QP_AS_BATCH_ITER=k`: those that add every violated row at once; `=10` with a cap of 10
-//! is the solver before one-row adds), and `MPC_QP_GROUPS=stand,LIPM`
+//! is the solver before one-row adds; `MPC_QP_AS_WARM_BATCH_ITER=k` the same for warm starts), and `MPC_QP_GROUPS=stand,LIPM`
 //! keeps the groups whose name contains one of the comma-separated words; `MPC_QP_MARGIN=1e-3`
 //! overrides the warm-start margin, `MPC_QP_WARM_EQUILIBRATE=0` the Ruiz passes of a warm solve, and `MPC_QP_MODES=warm` (or `cold`) times one mode only (for
 //! profiling the generated solver under `valgrind --tool=callgrind`; `MPC_QP_PASSES=k` times
@@ -87,6 +90,8 @@ struct Timing {
     retried: usize,
     /// Active set: factorisations per solve (fallbacks included), and the fallbacks by reason.
     factorizations: Vec<u32>,
+    /// Active set: iterative-refinement steps per solve (each one KKT solve and residual).
+    refine_steps: Vec<u32>,
     reasons: std::collections::BTreeMap<String, usize>,
 }
 
@@ -102,6 +107,7 @@ impl Timing {
             iterations: vec![],
             retried: 0,
             factorizations: vec![],
+            refine_steps: vec![],
             reasons: Default::default(),
         }
     }
@@ -134,7 +140,6 @@ fn time_generated(
         settings.equilibrate_warm_iter = k;
     }
 
-    let mut solver = IpmSolver::with_settings(s, tables, settings).expect("ipm setup");
     let mut t = Timing::new(if warm {
         "generated IPM, warm sequence"
     } else {
@@ -142,6 +147,7 @@ fn time_generated(
     });
     let mut buf = qps[0].clone();
     for pass in 0..passes {
+        let mut solver = IpmSolver::with_settings(s, tables, settings).expect("ipm setup");
         for v in qps {
             buf.clone_from(v);
             let start = Instant::now();
@@ -183,6 +189,12 @@ fn active_set_solver(
     {
         settings.batch_iter = k;
     }
+    if let Some(k) = std::env::var("MPC_QP_AS_WARM_BATCH_ITER")
+        .ok()
+        .and_then(|k| k.parse().ok())
+    {
+        settings.warm_batch_iter = k;
+    }
     let fallback = IpmSettings {
         warm_start: warm,
         ..IpmSettings::from(Limits::default())
@@ -198,7 +210,6 @@ fn time_active_set(
     passes: usize,
     warm: bool,
 ) -> Timing {
-    let mut solver = active_set_solver(s, tables, warm);
     let mut t = Timing::new(if warm {
         "generated active set, warm sequence"
     } else {
@@ -206,6 +217,9 @@ fn time_active_set(
     });
     let mut buf = qps[0].clone();
     for pass in 0..passes {
+        // Each pass starts from a fresh solver, as the closed loop does: a warm start from
+        // the sequence's last QP would add a jump the closed loop never makes.
+        let mut solver = active_set_solver(s, tables, warm);
         for (v, &shift) in qps.iter().zip(shifts) {
             // As in the runtime, the QP arrives in one buffer just written (by the update
             // kernels there, by this copy here, untimed).
@@ -222,6 +236,7 @@ fn time_active_set(
             let st = solver.stats();
             t.retried += usize::from(st.path == ActiveSetPath::Fallback);
             t.factorizations.push(st.factorizations);
+            t.refine_steps.push(st.refine_steps);
             if st.path == ActiveSetPath::Fallback {
                 *t.reasons
                     .entry(format!("{:?}", st.fallback_reason))
@@ -345,6 +360,7 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
         t.us.sort_by(f64::total_cmp);
         t.iterations.sort_unstable();
         t.factorizations.sort_unstable();
+        t.refine_steps.sort_unstable();
     }
     // Ratios and objective differences are against the first row of each mode (the generated
     // solver) and against Clarabel respectively.
@@ -410,6 +426,15 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
                     f[(f.len() * 95 / 100).min(f.len() - 1)],
                     f[(f.len() * 99 / 100).min(f.len() - 1)],
                     t.reasons
+                );
+                let r = &t.refine_steps;
+                println!(
+                    "  {:<34} refinement steps mean {:.2}, p50 {}, p95 {}, max {}",
+                    "",
+                    r.iter().map(|&k| f64::from(k)).sum::<f64>() / r.len() as f64,
+                    r[r.len() / 2],
+                    r[(r.len() * 95 / 100).min(r.len() - 1)],
+                    r[r.len() - 1]
                 );
             }
         }
@@ -522,6 +547,10 @@ fn interleave_daqp(
         for turn in 0..2 {
             if (turn == 0) == (b % 2 == 0) {
                 for &k in chunk {
+                    if k == 0 {
+                        // A pass starts from a fresh solver (see `time_active_set`).
+                        solver = active_set_solver(s, tables, true);
+                    }
                     buf.clone_from(&qps[k]);
                     let start = Instant::now();
                     if shifts[k] {
@@ -540,6 +569,10 @@ fn interleave_daqp(
                 }
             } else {
                 for &k in chunk {
+                    if k == 0 {
+                        dq = daqp::Daqp::setup(&first)
+                            .unwrap_or_else(|f| panic!("DAQP setup: flag {f}"));
+                    }
                     let t0 = Instant::now();
                     let c = cond.condense(s, &qps[k]);
                     dq.load(&c);
