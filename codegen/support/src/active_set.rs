@@ -47,6 +47,10 @@ use crate::qp::{QpStructure, QpValues};
 use crate::solver::{Limits, QpSolver, SolveError, SolveInfo, SolveStatus};
 use std::time::Instant;
 
+/// Extra refinement steps for a converged point that fails the termination check, before
+/// the fallback.
+const POLISH_STEPS: u32 = 2;
+
 /// Settings of the active-set phase; the fallback has its own [`IpmSettings`].
 #[derive(Debug, Clone, Copy)]
 pub struct ActiveSetSettings {
@@ -59,6 +63,11 @@ pub struct ActiveSetSettings {
     /// the iteration then swaps 30-50 rows per step without converging; one add per step does
     /// not (cold STAND QPs: 47 % fallbacks with batches only, 1.2 % with 2 batch iterations).
     pub batch_iter: u32,
+    /// [`Self::batch_iter`] for a solve started from the previous working set, which is
+    /// nearly right: one batch takes in what the new QP changed, a second one then mostly
+    /// swaps rows that the first got right (STAND MPC, recorded warm sequence: a solve of 35
+    /// factorisations with 2, at most 13 with 1; the step MPCs' counts unchanged).
+    pub warm_batch_iter: u32,
     /// Start from the last usable solve's working set.
     pub warm_start: bool,
     /// Static regularisation of the KKT diagonal, relative to `max(1, max |P_ii|)`. Small,
@@ -88,6 +97,7 @@ impl Default for ActiveSetSettings {
         Self {
             max_iter: 40,
             batch_iter: 2,
+            warm_batch_iter: 1,
             warm_start: false,
             reg: 1e-15,
             refine_max_iter: 4,
@@ -464,16 +474,14 @@ impl ActiveSetSolver {
     /// The active-set iteration: `Some` when it ends at a point that passes the termination
     /// check, `None` to fall back.
     fn iterate(&mut self, v: &QpValues, start: Instant) -> Option<SolveInfo> {
-        let s = self.structure;
         let st = self.settings;
-        let (n_eq, m) = (s.n_eq, s.m);
         self.load(v);
         let normq = inf_norm(&v.q);
         let normb = inf_norm(&v.b);
         let tol_z = st.tol_active * normq.max(1.0);
         let tol_s = st.tol_active * normb.max(1.0);
         let reg = st.reg * self.p_diag.iter().fold(1.0f64, |a, &d| a.max(d.abs()));
-        for _ in 0..st.max_iter {
+        'iteration: for _ in 0..st.max_iter {
             if start.elapsed().as_secs_f64() > st.time_limit_s {
                 self.stats.fallback_reason = FallbackReason::TimeLimit;
                 return None;
@@ -490,43 +498,67 @@ impl ActiveSetSolver {
                 // need the signs of slacks and multipliers, not 1e-12 residuals (this saves a
                 // solve and a residual per intermediate iteration). Refinement can still move
                 // a borderline row, so the update runs again.
-                if !self.refine(v, scale_x, scale_z, st.refine_max_iter) {
+                if !self.refine(v, scale_x, scale_z, st.refine_max_iter, 0) {
                     self.stats.fallback_reason = FallbackReason::Factorization;
                     return None;
                 }
                 changed = self.update_working_set(v, tol_z, tol_s);
             }
-            if changed > 0 {
-                self.stats.changes += changed;
-                self.apply_mask(v);
-                continue;
-            }
-            // Converged: round the tolerated violations (`A'z` follows the rounded
-            // multipliers), then check on the original data.
-            self.s[..n_eq].fill(0.0);
-            for r in n_eq..m {
-                if self.active[r] {
-                    self.s[r] = 0.0;
-                    let zr = self.z[r];
-                    if zr < 0.0 {
-                        self.z[r] = 0.0;
-                        for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
-                            self.atz[self.ent_col[e]] -= v.a[e] * zr;
-                        }
-                    }
-                } else {
-                    self.s[r] = (v.b[r] - self.ax[r]).max(0.0);
-                    self.z[r] = 0.0;
+            let mut polish = 0;
+            loop {
+                if changed > 0 {
+                    self.stats.changes += changed;
+                    self.apply_mask(v);
+                    continue 'iteration;
                 }
+                // Converged: round the tolerated violations, then check on the original data.
+                self.round_to_working_set(v);
+                let info = self.check(v, normq, normb);
+                if info.is_some() {
+                    return info;
+                }
+                // A point can pass the refinement's residual bounds and still fail the gap
+                // bound, which weighs the constraint residual by the multipliers (STAND MPC:
+                // |z| 7e3, residuals 1e-12, gap 3.4e-8 against 1e-8). Such a point gets up to
+                // `POLISH_STEPS` more refinement steps before the fallback.
+                if polish == POLISH_STEPS {
+                    self.stats.fallback_reason = FallbackReason::Check;
+                    return None;
+                }
+                polish += 1;
+                self.res_norms = self.residual(v);
+                if !self.refine(v, scale_x, scale_z, 1, 1) {
+                    self.stats.fallback_reason = FallbackReason::Factorization;
+                    return None;
+                }
+                changed = self.update_working_set(v, tol_z, tol_s);
             }
-            let info = self.check(v, normq, normb);
-            if info.is_none() {
-                self.stats.fallback_reason = FallbackReason::Check;
-            }
-            return info;
         }
         self.stats.fallback_reason = FallbackReason::IterationLimit;
         None
+    }
+
+    /// Rounds the tolerated violations of a converged working set: slacks of its rows and
+    /// negative multipliers to zero (`A'z` follows the rounded multipliers), the slacks of
+    /// the other rows to `max(0, b - A x)` and their multipliers to zero.
+    fn round_to_working_set(&mut self, v: &QpValues) {
+        let (n_eq, m) = (self.structure.n_eq, self.structure.m);
+        self.s[..n_eq].fill(0.0);
+        for r in n_eq..m {
+            if self.active[r] {
+                self.s[r] = 0.0;
+                let zr = self.z[r];
+                if zr < 0.0 {
+                    self.z[r] = 0.0;
+                    for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                        self.atz[self.ent_col[e]] -= v.a[e] * zr;
+                    }
+                }
+            } else {
+                self.s[r] = (v.b[r] - self.ax[r]).max(0.0);
+                self.z[r] = 0.0;
+            }
+        }
     }
 
     /// Drops the working-set rows with a negative multiplier and adds violated rows: all of
@@ -534,7 +566,12 @@ impl ActiveSetSolver {
     /// violated one (smallest `b - A x`). Returns the number of rows that changed.
     fn update_working_set(&mut self, v: &QpValues, tol_z: f64, tol_s: f64) -> u32 {
         let (n_eq, m) = (self.structure.n_eq, self.structure.m);
-        let batch = self.stats.factorizations <= self.settings.batch_iter;
+        let batch_iter = if self.stats.warm_started {
+            self.settings.warm_batch_iter
+        } else {
+            self.settings.batch_iter
+        };
+        let batch = self.stats.factorizations <= batch_iter;
         let (mut worst, mut worst_slack) = (m, -tol_s);
         self.changed_rows.clear();
         for r in n_eq..m {
@@ -655,16 +692,24 @@ impl ActiveSetSolver {
     /// Iterative refinement of `x`, `z` against the unregularised working-set matrix, from
     /// the residual in `res` (that of the current point and working set): at most `max_steps`
     /// steps, stopping once both residual blocks are within the refinement tolerances
-    /// (relative to `scale_x`, `scale_z`). Leaves `A x` of the final point in `ax`. False
-    /// when the residual is not finite.
-    fn refine(&mut self, v: &QpValues, scale_x: f64, scale_z: f64, max_steps: u32) -> bool {
+    /// (relative to `scale_x`, `scale_z`), and taking at least `min_steps`. Leaves `A x` of
+    /// the final point in `ax`. False when the residual is not finite.
+    fn refine(
+        &mut self,
+        v: &QpValues,
+        scale_x: f64,
+        scale_z: f64,
+        max_steps: u32,
+        min_steps: u32,
+    ) -> bool {
         let iperm = self.tables.iperm;
         let n = self.structure.n;
         let st = self.settings;
         let (mut norm_x, mut norm_z) = self.res_norms;
         let mut k = 0;
         while k < max_steps
-            && (norm_x > st.refine_abstol + st.refine_reltol * scale_x
+            && (k < min_steps
+                || norm_x > st.refine_abstol + st.refine_reltol * scale_x
                 || norm_z > st.refine_abstol + st.refine_reltol * scale_z)
         {
             self.ldl.solve(&mut self.res);
@@ -765,7 +810,13 @@ impl ActiveSetSolver {
         let cost_dual = -0.5 * xpx - bz;
         let res_primal = rp / (normb + normx + norms).max(1.0);
         let res_dual = rd / (normq + normx + normz).max(1.0);
-        let gap_abs = (cost_primal - cost_dual).abs();
+        // The gap `x'Px + q'x + b'z` is evaluated as the identical `x'r_d + z's - z'r_p`
+        // (`r_d = Px + q + A'z`, `r_p = Ax + s - b`): a sum of small terms instead of the
+        // difference of two costs. With multipliers far above the cost (STAND MPC: |z| 7e3,
+        // cost 1.1) the costs' rounding alone left a gap of 3.4e-8, and a point with
+        // residuals of 1e-12 went to the fallback.
+        let gap_abs =
+            (dot(&self.x, &self.rx) + dot(&self.z, &self.s) - dot(&self.z, &self.rz)).abs();
         let gap_rel = gap_abs / cost_primal.abs().min(cost_dual.abs()).max(1.0);
         let ok = res_primal < st.tol_feas
             && res_dual < st.tol_feas
