@@ -90,8 +90,10 @@ struct Timing {
     retried: usize,
     /// Active set: factorisations per solve (fallbacks included), and the fallbacks by reason.
     factorizations: Vec<u32>,
-    /// Active set: iterative-refinement steps per solve (each one KKT solve and residual).
+    /// Active set: iterative-refinement steps per solve (each one KKT solve and residual),
+    /// and the solves that kept the previous solve's factor.
     refine_steps: Vec<u32>,
+    factor_reused: usize,
     reasons: std::collections::BTreeMap<String, usize>,
 }
 
@@ -108,6 +110,7 @@ impl Timing {
             retried: 0,
             factorizations: vec![],
             refine_steps: vec![],
+            factor_reused: 0,
             reasons: Default::default(),
         }
     }
@@ -237,6 +240,7 @@ fn time_active_set(
             t.retried += usize::from(st.path == ActiveSetPath::Fallback);
             t.factorizations.push(st.factorizations);
             t.refine_steps.push(st.refine_steps);
+            t.factor_reused += usize::from(st.factor_reused);
             if st.path == ActiveSetPath::Fallback {
                 *t.reasons
                     .entry(format!("{:?}", st.fallback_reason))
@@ -429,12 +433,14 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
                 );
                 let r = &t.refine_steps;
                 println!(
-                    "  {:<34} refinement steps mean {:.2}, p50 {}, p95 {}, max {}",
+                    "  {:<34} refinement steps mean {:.2}, p50 {}, p95 {}, max {}; factor of \
+                     the previous solve kept in {}",
                     "",
                     r.iter().map(|&k| f64::from(k)).sum::<f64>() / r.len() as f64,
                     r[r.len() / 2],
                     r[(r.len() * 95 / 100).min(r.len() - 1)],
-                    r[r.len() - 1]
+                    r[r.len() - 1],
+                    t.factor_reused
                 );
             }
         }

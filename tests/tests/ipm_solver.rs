@@ -1202,6 +1202,48 @@ fn the_active_set_solve_allocates_nothing() {
     }
 }
 
+/// A warm solve keeps the last factor only when the matrix is bitwise the one it factored
+/// (same working set, `P` and `A`): a new cost or right-hand side keeps it, one changed entry
+/// of `A` in the working set refactors; every solve matches Clarabel to the 1e-6 bound.
+#[test]
+fn active_set_keeps_its_factor_only_for_the_same_matrix() {
+    let s = &STAND.structure;
+    let mut rng = ChaCha8Rng::seed_from_u64(0xfac7);
+    let mut values = STAND.values(&scenario(STAND, &mut rng));
+    let mut solver = active_set(s, generated_tables(STAND), true);
+    let mut clarabel = ClarabelQp::new(s, &values, Limits::default()).unwrap();
+    let mut check = |solver: &mut ActiveSetSolver, v: &QpValues, tag: &str| {
+        let info = solver.solve(v).unwrap();
+        let reference = clarabel.solve(v).unwrap().objective;
+        let rel = (info.objective - reference).abs() / reference.abs().max(1.0);
+        assert!(
+            rel < 1e-6,
+            "{tag}: objective {} vs {reference}",
+            info.objective
+        );
+        assert_eq!(solver.stats().path, ActiveSetPath::ActiveSet, "{tag}");
+        solver.stats().factor_reused
+    };
+    assert!(!check(&mut solver, &values, "first"), "nothing to keep yet");
+    let x = solver.x().to_vec();
+    assert!(check(&mut solver, &values, "same QP"));
+    assert_eq!(
+        solver.x(),
+        &x[..],
+        "the same factor gives the same solution"
+    );
+    for q in &mut values.q {
+        *q *= 1.0 + 1e-6;
+    }
+    // The warm start's first working set is the one the last solve ended (and factored) in.
+    assert!(check(&mut solver, &values, "new cost"));
+    // One entry of an equality row (always in the working set).
+    let e = (0..s.a_nnz()).find(|&e| s.a_rowval[e] < s.n_eq && values.a[e] != 0.0);
+    let e = e.expect("an equality row with an entry");
+    values.a[e] *= 1.0 + 1e-3;
+    assert!(!check(&mut solver, &values, "changed A"));
+}
+
 /// The time budget covers both phases (a zero budget ends `TimeLimit` without a factorisation),
 /// and the active-set iteration cap hands the solve to the fallback, which still solves it.
 #[test]

@@ -144,8 +144,12 @@ pub enum FallbackReason {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct ActiveSetStats {
     pub path: ActiveSetPath,
-    /// Working sets tried (one factorisation each).
+    /// Working sets tried (one factorisation each, except a first one whose factor the last
+    /// solve left: [`Self::factor_reused`]).
     pub factorizations: u32,
+    /// The solve's first working set and matrix values were those of the last factorisation
+    /// (bitwise), so its factor was used again.
+    pub factor_reused: bool,
     pub refine_steps: u32,
     /// Rows that entered or left the working set.
     pub changes: u32,
@@ -184,6 +188,13 @@ pub struct ActiveSetSolver {
     ent_col: Vec<usize>,
     /// Rows that entered or left the working set in the last update.
     changed_rows: Vec<usize>,
+    /// The factor is that of the current off-diagonal values with the diagonal of
+    /// `factored_p_diag` and the working set `factored_for` (cleared by any change of an
+    /// off-diagonal value and by a failed factorisation).
+    factor_valid: bool,
+    factored_for: Vec<bool>,
+    factored_p_diag: Vec<f64>,
+    factored_reg: f64,
     /// The working set the factor's dead columns (the rows outside it) were last declared
     /// for ([`Ldl::set_dead_columns`]), if any, and those columns (permuted order).
     dead_for: Vec<bool>,
@@ -320,6 +331,10 @@ impl ActiveSetSolver {
             row_ent,
             ent_col,
             changed_rows: Vec::with_capacity(m),
+            factor_valid: false,
+            factored_for: vec![false; m],
+            factored_p_diag: vec![0.0; n],
+            factored_reg: 0.0,
             dead_for: vec![false; m],
             dead_valid: false,
             dead_cols: vec![false; nk],
@@ -598,27 +613,30 @@ impl ActiveSetSolver {
     }
 
     /// Writes this solve's `P`, `A` (rows outside the working set zeroed) into the factor's
-    /// off-diagonal values, and `P`'s diagonal.
+    /// off-diagonal values, and `P`'s diagonal; a changed value invalidates the factor.
     fn load(&mut self, v: &QpValues) {
         let s = self.structure;
+        let mut changed = false;
         self.p_diag.fill(0.0);
         for c in 0..s.n {
             for e in s.p_colptr[c]..s.p_colptr[c + 1] {
                 match self.p_off[e] {
                     usize::MAX => self.p_diag[c] += v.p[e],
-                    o => self.ldl.set_offdiagonal_entry(o, v.p[e]),
+                    o => changed |= self.ldl.replace_offdiagonal_entry(o, v.p[e]),
                 }
             }
         }
         for (e, (&o, &a)) in self.a_off.iter().zip(&v.a).enumerate() {
             let a = if self.active[s.a_rowval[e]] { a } else { 0.0 };
-            self.ldl.set_offdiagonal_entry(o, a);
+            changed |= self.ldl.replace_offdiagonal_entry(o, a);
         }
+        self.factor_valid &= !changed;
     }
 
     /// Re-applies the working set to the rows of the last update (rows that entered get their
     /// values of `A` back, rows that left are zeroed).
     fn apply_mask(&mut self, v: &QpValues) {
+        self.factor_valid = false;
         for &r in &self.changed_rows {
             let keep = self.active[r];
             for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
@@ -628,9 +646,50 @@ impl ActiveSetSolver {
         }
     }
 
-    /// Factors the working set's KKT matrix and solves it (unrefined) into `x`, `z`; leaves
-    /// `A x` in `ax`. False when the factorisation or the solution is not finite.
+    /// Factors the working set's KKT matrix (unless the factor holds) and solves it
+    /// (unrefined) into `x`, `z`; leaves `A x` in `ax`. False when the factorisation or the
+    /// solution is not finite.
     fn solve_working_set(&mut self, v: &QpValues, reg: f64) -> bool {
+        let s = self.structure;
+        let (ip_x, ip_z) = self.tables.iperm.split_at(s.n);
+        // The matrix is the last factorisation's, bitwise: its factor holds (on the STAND
+        // MPC's recorded sequence about half the QPs: only the moving obstacle's rows change,
+        // and they are mostly inactive).
+        if self.factor_valid
+            && self.factored_reg == reg
+            && self.factored_for == self.active
+            && self.factored_p_diag == self.p_diag
+        {
+            self.stats.factor_reused = true;
+        } else if !self.factor(reg) {
+            return false;
+        }
+        // Right-hand side `[-q; b_W]`, solved in place.
+        let sol = &mut self.sol[..];
+        for (&k, &q) in ip_x.iter().zip(&v.q) {
+            sol[k] = -q;
+        }
+        for ((&k, &a), &b) in ip_z.iter().zip(&self.active).zip(&v.b) {
+            sol[k] = if a { b } else { 0.0 };
+        }
+        self.ldl.solve(sol);
+        for (x, &k) in self.x.iter_mut().zip(ip_x) {
+            *x = sol[k];
+        }
+        for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
+            *z = if a { sol[k] } else { 0.0 };
+        }
+        // Residual of the unregularised system, each block against its own data: the
+        // stationarity rows carry the cost's scale (|q| up to 1e4 on the MPCs), the constraint
+        // rows that of b (O(1)); one joint bound would leave the constraint residual at 1e-8
+        // relative, which the termination check rejects.
+        self.res_norms = self.residual(v);
+        self.res_norms.0.is_finite() && self.res_norms.1.is_finite()
+    }
+
+    /// Factors the working set's regularised KKT matrix; false when the factorisation fails.
+    fn factor(&mut self, reg: f64) -> bool {
+        self.factor_valid = false;
         let s = self.structure;
         let iperm = self.tables.iperm;
         let (n, m) = (s.n, s.m);
@@ -666,27 +725,11 @@ impl ActiveSetSolver {
         {
             return false;
         }
-        // Right-hand side `[-q; b_W]`, solved in place.
-        let sol = &mut self.sol[..];
-        for (&k, &q) in ip_x.iter().zip(&v.q) {
-            sol[k] = -q;
-        }
-        for ((&k, &a), &b) in ip_z.iter().zip(&self.active).zip(&v.b) {
-            sol[k] = if a { b } else { 0.0 };
-        }
-        self.ldl.solve(sol);
-        for (x, &k) in self.x.iter_mut().zip(ip_x) {
-            *x = sol[k];
-        }
-        for ((z, &k), &a) in self.z.iter_mut().zip(ip_z).zip(&self.active) {
-            *z = if a { sol[k] } else { 0.0 };
-        }
-        // Residual of the unregularised system, each block against its own data: the
-        // stationarity rows carry the cost's scale (|q| up to 1e4 on the MPCs), the constraint
-        // rows that of b (O(1)); one joint bound would leave the constraint residual at 1e-8
-        // relative, which the termination check rejects.
-        self.res_norms = self.residual(v);
-        self.res_norms.0.is_finite() && self.res_norms.1.is_finite()
+        self.factor_valid = true;
+        self.factored_reg = reg;
+        self.factored_for.copy_from_slice(&self.active);
+        self.factored_p_diag.copy_from_slice(&self.p_diag);
+        true
     }
 
     /// Iterative refinement of `x`, `z` against the unregularised working-set matrix, from

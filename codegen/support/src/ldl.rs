@@ -444,6 +444,20 @@ impl Ldl {
         }
     }
 
+    /// [`Ldl::set_offdiagonal_entry`] that says whether the stored value changed (bitwise:
+    /// a caller that finds no change can keep the last factorisation of the same diagonal).
+    #[inline]
+    pub fn replace_offdiagonal_entry(&mut self, q: usize, v: f64) -> bool {
+        match self.k_pos.get(q) {
+            Some(&pos) => {
+                let old = ld(&self.t0, pos);
+                st(&mut self.t0, pos, v);
+                old.to_bits() != v.to_bits()
+            }
+            None => false,
+        }
+    }
+
     /// Factors `K = L D L'`, `K` the off-diagonal values of the last
     /// [`Ldl::set_offdiagonal`] with diagonal `diag` (permuted order, length `n`). A pivot `d`
     /// with `sign * d <= eps` becomes `sign * delta`.
