@@ -176,6 +176,15 @@ impl Default for MpcSchedule {
     }
 }
 
+/// Wall-time budget of one MPC solve on the robot, s: within the 5 ms between the 200 Hz
+/// requests, so an answer is never older than one period plus this. Measured (mode switch,
+/// closed loop, generated solver): p99.9 1.0 ms.
+pub const REALTIME_MPC_BUDGET_S: f64 = 0.004;
+/// Wall-time budget of one OSC solve on the robot, s: half the 1 ms tick, which also
+/// estimates, evaluates the dynamics and fills the QP (about 10 us together). Measured
+/// (recorded closed-loop sequence): median 12 us, max 0.3 ms.
+pub const REALTIME_OSC_BUDGET_S: f64 = 0.0005;
+
 /// Everything the controller is configured with.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
@@ -192,6 +201,10 @@ pub struct ControllerConfig {
     /// [`crate::robot::speed_torque_limit`]); the OSC then bounds each torque by it. Off only
     /// for a simulated robot with ideal actuators.
     pub motor_speed_limit: bool,
+    /// Wall-time budget of one OSC solve, s (see [`OscController::with_budget`]); the MPC's
+    /// is [`PlannerConfig::solve_budget_s`]. Unbounded by default; [`Self::realtime_budgets`]
+    /// sets the robot's.
+    pub osc_budget_s: f64,
 }
 
 /// FACTS: pelvis height 0.9 m standing.
@@ -209,7 +222,21 @@ impl Default for ControllerConfig {
             estimator: EstimatorParams::default(),
             supervisor: SupervisorConfig::default(),
             motor_speed_limit: true,
+            osc_budget_s: f64::INFINITY,
         }
+    }
+}
+
+impl ControllerConfig {
+    /// The robot's solve budgets ([`REALTIME_MPC_BUDGET_S`], [`REALTIME_OSC_BUDGET_S`]) when
+    /// the MPC answers are adopted in real time; lockstep simulation stays unbounded, so that
+    /// its runs do not depend on the load of the machine that simulates them.
+    pub fn with_schedule_budgets(mut self) -> Self {
+        if self.mpc_schedule == MpcSchedule::Realtime {
+            self.planner.solve_budget_s = REALTIME_MPC_BUDGET_S;
+            self.osc_budget_s = REALTIME_OSC_BUDGET_S;
+        }
+        self
     }
 }
 
@@ -460,7 +487,7 @@ impl Controller {
         let feet = [[0.0, 0.135], [0.0, -0.135]];
         let planner = Planner::new(&config.planner, [0.0, 0.0], feet)?;
         let gait = planner.gait;
-        let mut osc = OscController::new(config.planner.solver, &k)?;
+        let mut osc = OscController::with_budget(config.planner.solver, &k, config.osc_budget_s)?;
         osc.set_motor_speed_limit(config.motor_speed_limit);
         let mpc = MpcWorker::spawn(planner)?;
         Ok(Controller {
@@ -1256,6 +1283,22 @@ pub fn ramp(a: f64, b: f64, t: f64, duration: f64) -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Real-time adoption gets the robot's solve budgets; lockstep simulation none.
+    #[test]
+    fn only_real_time_bounds_the_solves() {
+        let rt = ControllerConfig {
+            mpc_schedule: MpcSchedule::Realtime,
+            ..ControllerConfig::default()
+        }
+        .with_schedule_budgets();
+        assert_eq!(rt.planner.solve_budget_s, REALTIME_MPC_BUDGET_S);
+        assert_eq!(rt.osc_budget_s, REALTIME_OSC_BUDGET_S);
+        let lockstep = ControllerConfig::default().with_schedule_budgets();
+        assert!(
+            lockstep.planner.solve_budget_s.is_infinite() && lockstep.osc_budget_s.is_infinite()
+        );
+    }
 
     /// The lift-off state the weight shift aims for is on the LIPM's stepping-in-place orbit:
     /// from it, one step period over the stance foot brings the CoM back to where it lifted,

@@ -144,7 +144,23 @@ const POINTS_PER_FOOT: usize = osc::NP / 2;
 
 impl OscController {
     /// `posture` is the hinge configuration the posture task pulls toward (the start pose).
+    /// No time budget per solve (see [`Self::with_budget`]).
     pub fn new(solver: SolverChoice, q0: &[f64; NQ]) -> Result<Self, OscError> {
+        Self::with_budget(solver, q0, f64::INFINITY)
+    }
+
+    /// [`Self::new`] with a wall-time budget per solve, seconds: a solve that runs out of it
+    /// fails, and the tick's safe result is that of any failed solve (the last good torques for
+    /// [`HOLD_TICKS`] ticks, then decaying).
+    pub fn with_budget(
+        solver: SolverChoice,
+        q0: &[f64; NQ],
+        budget_s: f64,
+    ) -> Result<Self, OscError> {
+        let limits = Limits {
+            time_limit_s: budget_s,
+            ..Limits::default()
+        };
         let mut tick = Tick::new();
         tick.evaluate(q0, &[0.0; NV]);
         let cmd = OscCommand::defaults();
@@ -152,11 +168,9 @@ impl OscController {
         osc::fill(&tick, &cmd, &mut values);
         let solver: Box<dyn QpSolver + Send> = match solver {
             #[cfg(feature = "clarabel")]
-            SolverChoice::Clarabel => Box::new(cassie_support::ClarabelQp::new(
-                &osc::QP,
-                &values,
-                Limits::default(),
-            )?),
+            SolverChoice::Clarabel => {
+                Box::new(cassie_support::ClarabelQp::new(&osc::QP, &values, limits)?)
+            }
             #[cfg(not(feature = "clarabel"))]
             SolverChoice::Clarabel => {
                 return Err(OscError::Setup(SolveError::Setup {
@@ -169,7 +183,7 @@ impl OscController {
                 Box::new(ActiveSetSolver::warm_started(
                     &osc::QP,
                     &osc::solver::KKT,
-                    Limits::default(),
+                    limits,
                 )?)
             }
         };
@@ -413,6 +427,22 @@ mod tests {
         let mut fresh = Tick::new();
         fresh.evaluate(&q1, &v);
         assert_eq!(c.dynamics(&q1, &v), &fresh);
+    }
+
+    /// A solve that runs out of its budget is a failed solve: with a zero budget every tick
+    /// fails and gives the failed-solve torques (none good yet: zero); unbounded, it solves.
+    #[test]
+    fn a_solve_out_of_budget_gives_the_failed_solve_result() {
+        let q = cassie_generated::cassie::KEYFRAME_Q;
+        let mut c = OscController::with_budget(SolverChoice::Generated, &q, 0.0).unwrap();
+        for k in 0..3 {
+            let out = c.tick(k as f64 * 1e-3, &q, &[0.0; NV], &reference(&q));
+            assert_eq!(out.status, OscStatus::Failed);
+            assert_eq!(out.tau, [0.0; NU]);
+        }
+        let mut c = OscController::with_budget(SolverChoice::Generated, &q, 1.0).unwrap();
+        let out = c.tick(0.0, &q, &[0.0; NV], &reference(&q));
+        assert_eq!(out.status, OscStatus::Solved);
     }
 
     #[test]

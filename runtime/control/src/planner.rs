@@ -59,7 +59,11 @@ pub struct RecordedQp {
 }
 
 impl MpcSolver {
-    fn new(mpc: &'static Mpc, solver: SolverChoice) -> Result<Self, SolveError> {
+    fn new(mpc: &'static Mpc, solver: SolverChoice, budget_s: f64) -> Result<Self, SolveError> {
+        let limits = Limits {
+            time_limit_s: budget_s,
+            ..Limits::default()
+        };
         let input = mpc.default_input();
         let values = mpc.values(&input);
         let qp: Box<dyn QpSolver + Send> = match solver {
@@ -67,7 +71,7 @@ impl MpcSolver {
             SolverChoice::Clarabel => Box::new(cassie_support::ClarabelQp::new(
                 &mpc.structure,
                 &values,
-                Limits::default(),
+                limits,
             )?),
             #[cfg(not(feature = "clarabel"))]
             SolverChoice::Clarabel => {
@@ -85,7 +89,7 @@ impl MpcSolver {
                 Box::new(ActiveSetSolver::warm_started(
                     &mpc.structure,
                     tables,
-                    Limits::default(),
+                    limits,
                 )?)
             }
         };
@@ -197,6 +201,11 @@ pub struct PlannerConfig {
     pub allow_return_to_stand: bool,
     pub lateral_reference: LateralReference,
     pub overrides: Vec<MpcOverride>,
+    /// Wall-time budget of one MPC solve, s: a solve that runs out of it fails, and a failed
+    /// solve keeps the previous plan. Unbounded by default (lockstep simulation, where wall
+    /// time is the simulating machine's, not the robot's); the robot runtime sets
+    /// [`crate::controller::REALTIME_MPC_BUDGET_S`].
+    pub solve_budget_s: f64,
 }
 
 impl Default for PlannerConfig {
@@ -214,6 +223,7 @@ impl Default for PlannerConfig {
             allow_return_to_stand: true,
             lateral_reference: LateralReference::Line,
             overrides: Vec::new(),
+            solve_budget_s: f64::INFINITY,
         }
     }
 }
@@ -453,10 +463,11 @@ impl Planner {
         com0: [f64; 2],
         feet: [[f64; 2]; 2],
     ) -> Result<Self, PlannerError> {
-        let mut stand = MpcSolver::new(mpc::STAND, config.solver)?;
+        let budget = config.solve_budget_s;
+        let mut stand = MpcSolver::new(mpc::STAND, config.solver, budget)?;
         let mut steps = Vec::new();
         for m in mpc::step::INSTANCES.iter() {
-            steps.push(MpcSolver::new(m, config.solver)?);
+            steps.push(MpcSolver::new(m, config.solver, budget)?);
         }
         let mut errors = Vec::new();
         for (index, o) in config.overrides.iter().enumerate() {
@@ -1157,6 +1168,38 @@ fn apply_override(input: &mut Input, t: Tunable, v: [f64; 2]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// An MPC solve that runs out of its budget fails and keeps the previous plan: with a zero
+    /// budget every solve fails, the CoP stays finite and inside the standing support, and
+    /// nothing switches; unbounded, the same tick solves.
+    #[test]
+    fn a_solve_out_of_budget_fails_and_keeps_the_plan() {
+        let start = [[0.0, 0.135], [0.0, -0.135]];
+        let x = [0.0, 0.2, 0.0, 0.1];
+        let config = PlannerConfig {
+            solve_budget_s: 0.0,
+            ..PlannerConfig::default()
+        };
+        let mut p = Planner::new(&config, [0.0, 0.0], start).unwrap();
+        for k in 0..5 {
+            let o = p.mpc_tick(k as f64 * 0.005, x, &Tracks::default(), &Command::Hold);
+            assert!(o.switch.is_none());
+            assert!(
+                o.cop.iter().all(|c| c.is_finite() && c.abs() <= 0.2),
+                "{:?}",
+                o.cop
+            );
+        }
+        assert!(
+            p.solve_count >= 5 && p.failures == p.solve_count,
+            "{} of {}",
+            p.failures,
+            p.solve_count
+        );
+        let mut p = Planner::new(&PlannerConfig::default(), [0.0, 0.0], start).unwrap();
+        p.mpc_tick(0.0, x, &Tracks::default(), &Command::Hold);
+        assert_eq!(p.failures, 0);
+    }
 
     /// Stepping in place on a narrow support near the held point (the state stepping in place
     /// leaves in MuJoCo: feet 9 cm apart, CoM swaying 0.09 m/s at touchdown), on the LIPM: the

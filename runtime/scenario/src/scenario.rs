@@ -366,10 +366,12 @@ impl Scenario {
                     value: o.value,
                 })
                 .collect(),
+            ..PlannerConfig::default()
         }
     }
 
-    /// The whole-body controller's configuration, with the MPC adopted on `schedule`.
+    /// The whole-body controller's configuration, with the MPC adopted on `schedule` (and the
+    /// robot's solve budgets when that is real time).
     pub fn controller_config(&self, schedule: MpcSchedule) -> ControllerConfig {
         ControllerConfig {
             planner: self.planner_config(),
@@ -381,6 +383,7 @@ impl Scenario {
             motor_speed_limit: self.mujoco.robot_io == RobotIo::Cassie,
             ..ControllerConfig::default()
         }
+        .with_schedule_budgets()
     }
 
     /// A planner error, with overrides of non-tunable quantities located in this file.
