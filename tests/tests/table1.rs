@@ -157,27 +157,19 @@ fn table_one_mujoco_row() {
     }
     // On the estimate through Cassie's interface (the scenario's default). Measured
     // (2026-12-17): S1 F2 S2 F2 S2 against the paper's F1 S1 S2 S2 S2 (on the true state with the
-    // ideal interface S1 S2 S2 S2 S2); W_avoid 1500 and 3500 fall while stepping (9.9 s,
-    // 13.5 s), the stepping fragility of README "Whole-body control". That fragility is chaotic:
-    // MPC solutions refined to 1e-10 instead of 1e-12 (objectives equal to 9e-9 either way)
-    // turned W_avoid 4500 from S2 into a fall while stepping (2026-12-18: S1 S2 S2 F2 F2; the
-    // whole table 9 -> 8 of 20, 0.1/1500 the other way). So the cell that ends as in the paper,
-    // stepping avoidance for W_avoid 2500, must stay so, and W_avoid 4500 must at least choose
-    // to step, as the paper's cell does.
-    assert_eq!(
-        results[2].outcome,
-        Outcome::S2StepAvoid,
-        "theta 0.05, W 2500:\n{table}"
-    );
-    assert_eq!(results[2].matches, Some(true));
-    assert!(results[2].min_clearance_m.is_some_and(|c| c > 0.0));
-    assert!(
-        matches!(
-            results[4].outcome,
-            Outcome::S2StepAvoid | Outcome::F2BalanceLost
-        ) && results[4].first_step_t_s.is_some(),
-        "theta 0.05, W 4500 does not step:\n{table}"
-    );
+    // ideal interface S1 S2 S2 S2 S2). The two cells that end as in the paper, stepping avoidance
+    // for W_avoid 2500 and 4500, must stay so; W_avoid 1500 and 3500 fall while stepping (9.9 s,
+    // 13.5 s), the stepping fragility of README "Whole-body control".
+    for j in [2, 4] {
+        assert_eq!(
+            results[j].outcome,
+            Outcome::S2StepAvoid,
+            "theta 0.05, W {}:\n{table}",
+            W_AVOID[j]
+        );
+        assert_eq!(results[j].matches, Some(true));
+        assert!(results[j].min_clearance_m.is_some_and(|c| c > 0.0));
+    }
     // W_avoid 500 keeps rho_input (max 0.013 m measured) far below theta_ub 0.05: no stepping.
     assert!(results[0].first_step_t_s.is_none(), "\n{table}");
 

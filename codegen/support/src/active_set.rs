@@ -76,11 +76,6 @@ pub struct ActiveSetSettings {
     pub reg: f64,
     /// Refinement steps per KKT solve, and their stop rule, per block of the residual:
     /// stationarity `<= abstol + reltol max(1, |q|)`, constraints `<= abstol + reltol max(1, |b|)`.
-    /// 1e-10 leaves the termination check's 1e-8 residual bounds two orders of margin; its gap
-    /// bound, which weighs the constraint residual by multipliers of up to 7e3 on the MPCs,
-    /// gets the polish steps where it needs them. 1e-12 took a second step on every step-MPC
-    /// solve (residual 1e-11 after the first): warm medians 17-19 -> 14-15 us, same working
-    /// sets, objectives within 9e-9 of Clarabel's either way.
     pub refine_max_iter: u32,
     pub refine_reltol: f64,
     pub refine_abstol: f64,
@@ -106,8 +101,8 @@ impl Default for ActiveSetSettings {
             warm_start: false,
             reg: 1e-15,
             refine_max_iter: 4,
-            refine_reltol: 1e-10,
-            refine_abstol: 1e-10,
+            refine_reltol: 1e-12,
+            refine_abstol: 1e-12,
             tol_active: 1e-11,
             tol_feas: ipm.tol_feas,
             tol_gap_abs: ipm.tol_gap_abs,
