@@ -188,6 +188,9 @@ pub struct ActiveSetSolver {
     ent_col: Vec<usize>,
     /// Rows that entered or left the working set in the last update.
     changed_rows: Vec<usize>,
+    /// Per variable in no equality row, the inequality rows that bound it alone (one entry),
+    /// at most two.
+    bound_rows: Vec<[usize; 2]>,
     /// The factor is that of the current off-diagonal values with the diagonal of
     /// `factored_p_diag` and the working set `factored_for` (cleared by any change of an
     /// off-diagonal value and by a failed factorisation).
@@ -315,6 +318,28 @@ impl ActiveSetSolver {
             row_ent[fill[r]] = e;
             fill[r] += 1;
         }
+        // Slack-like variables only: those in no equality row (the MPCs' CoP, avoidance and
+        // cross-step slacks; not the inputs, states, forces or torques, which the dynamics
+        // couple and whose bounds a new row need not free: on the OSC, freeing the force
+        // bounds made 22 of 200 solves of a test sequence fall back).
+        let mut in_equality = vec![false; n];
+        for (e, &r) in s.a_rowval.iter().enumerate() {
+            if r < s.n_eq {
+                in_equality[ent_col[e]] = true;
+            }
+        }
+        let mut bound_rows = vec![[usize::MAX; 2]; n];
+        for r in s.n_eq..m {
+            if row_ptr[r + 1] - row_ptr[r] == 1 {
+                let j = ent_col[row_ent[row_ptr[r]]];
+                if in_equality[j] {
+                    continue;
+                }
+                if let Some(slot) = bound_rows[j].iter_mut().find(|b| **b == usize::MAX) {
+                    *slot = r;
+                }
+            }
+        }
         let mut active = vec![false; m];
         active[..s.n_eq].fill(true);
         let shift_src = horizon_shift_map(s.row_names);
@@ -331,6 +356,7 @@ impl ActiveSetSolver {
             row_ent,
             ent_col,
             changed_rows: Vec::with_capacity(m),
+            bound_rows,
             factor_valid: false,
             factored_for: vec![false; m],
             factored_p_diag: vec![0.0; n],
@@ -578,7 +604,8 @@ impl ActiveSetSolver {
 
     /// Drops the working-set rows with a negative multiplier and adds violated rows: all of
     /// them in the first [`ActiveSetSettings::batch_iter`] iterations, then only the most
-    /// violated one (smallest `b - A x`). Returns the number of rows that changed.
+    /// violated one (smallest `b - A x`); an added row frees the one-variable bounds it
+    /// pushes its variables off. Returns the number of rows that changed.
     fn update_working_set(&mut self, v: &QpValues, tol_z: f64, tol_s: f64) -> u32 {
         let (n_eq, m) = (self.structure.n_eq, self.structure.m);
         let batch_iter = if self.stats.warm_started {
@@ -608,6 +635,32 @@ impl ActiveSetSolver {
         if worst < m {
             self.active[worst] = true;
             self.changed_rows.push(worst);
+        }
+        // A row that enters frees the bounds of its variables that it pushes off them: when a
+        // soft constraint binds, its slack leaves zero (the slack costs are quadratic, so at
+        // zero any pull past the constraint makes the slack positive). Without this the next
+        // iteration finds the slack bound's multiplier negative and drops it then: on the
+        // STAND MPC a CoP box row and its slack's `rho >= 0` took two iterations, one after
+        // the other, in most multi-iteration warm solves (p95 3 -> 2 working sets, p99 4 -> 3).
+        // A wrong guess (the slack is zero at the optimum) is added back by the next update.
+        let added = self.changed_rows.len();
+        for i in 0..added {
+            let r = self.changed_rows[i];
+            if !self.active[r] {
+                continue;
+            }
+            for &e in &self.row_ent[self.row_ptr[r]..self.row_ptr[r + 1]] {
+                for &b in &self.bound_rows[self.ent_col[e]] {
+                    if b == usize::MAX || !self.active[b] || self.changed_rows.contains(&b) {
+                        continue;
+                    }
+                    let eb = self.row_ent[self.row_ptr[b]];
+                    if v.a[e] * v.a[eb] > 0.0 {
+                        self.active[b] = false;
+                        self.changed_rows.push(b);
+                    }
+                }
+            }
         }
         self.changed_rows.len() as u32
     }
