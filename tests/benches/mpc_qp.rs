@@ -94,6 +94,9 @@ struct Timing {
     /// and the solves that kept the previous solve's factor.
     refine_steps: Vec<u32>,
     factor_reused: usize,
+    /// Active set: the slowest wall time among the solves of each working-set count (a slow
+    /// solve of one working set did the median's work: the machine, not the solver).
+    max_by_working_sets: std::collections::BTreeMap<u32, f64>,
     reasons: std::collections::BTreeMap<String, usize>,
 }
 
@@ -111,6 +114,7 @@ impl Timing {
             factorizations: vec![],
             refine_steps: vec![],
             factor_reused: 0,
+            max_by_working_sets: Default::default(),
             reasons: Default::default(),
         }
     }
@@ -232,7 +236,11 @@ fn time_active_set(
                 solver.shift_horizon();
             }
             let info = solver.solve(&buf).expect("active-set solve");
-            t.us.push(start.elapsed().as_secs_f64() * 1e6);
+            let wall = start.elapsed().as_secs_f64() * 1e6;
+            t.us.push(wall);
+            let ws = solver.stats().factorizations;
+            let m = t.max_by_working_sets.entry(ws).or_insert(0.0);
+            *m = m.max(wall);
             t.objective.push(info.objective);
             t.failures += usize::from(!info.status.is_usable());
             t.iterations.push(info.iterations);
@@ -441,6 +449,16 @@ fn report(group: &str, s: &QpStructure, count: usize, timings: &mut [Timing]) {
                     r[(r.len() * 95 / 100).min(r.len() - 1)],
                     r[r.len() - 1],
                     t.factor_reused
+                );
+                let by_ws: Vec<String> = t
+                    .max_by_working_sets
+                    .iter()
+                    .map(|(k, us)| format!("{k}: {us:.0}"))
+                    .collect();
+                println!(
+                    "  {:<34} max wall (us) by working sets {}",
+                    "",
+                    by_ws.join(", ")
                 );
             }
         }
