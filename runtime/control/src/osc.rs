@@ -17,7 +17,7 @@ use crate::planner::SolverChoice;
 use crate::robot::{ACTUATED_DOFS, NO_LOAD_SPEED_RAD_S, speed_torque_limit};
 use cassie_generated::cassie::{NQ, NV, Tick};
 use cassie_generated::osc::{self, OscCommand};
-use cassie_support::{ActiveSetSolver, Limits, QpSolver, QpValues, SolveError, SolveStatus};
+use cassie_support::{QpSolver, QpValues, SolveError, SolveStatus};
 
 /// Outcome of the whole-body OSC QP on one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -157,36 +157,12 @@ impl OscController {
         q0: &[f64; NQ],
         budget_s: f64,
     ) -> Result<Self, OscError> {
-        let limits = Limits {
-            time_limit_s: budget_s,
-            ..Limits::default()
-        };
         let mut tick = Tick::new();
         tick.evaluate(q0, &[0.0; NV]);
         let cmd = OscCommand::defaults();
         let mut values = QpValues::zeros(&osc::QP);
         osc::fill(&tick, &cmd, &mut values);
-        let solver: Box<dyn QpSolver + Send> = match solver {
-            #[cfg(feature = "clarabel")]
-            SolverChoice::Clarabel => {
-                Box::new(cassie_support::ClarabelQp::new(&osc::QP, &values, limits)?)
-            }
-            #[cfg(not(feature = "clarabel"))]
-            SolverChoice::Clarabel => {
-                return Err(OscError::Setup(SolveError::Setup {
-                    qp: osc::QP.name,
-                    reason: "this build has no Clarabel (enable the `clarabel` feature)".into(),
-                }));
-            }
-            SolverChoice::Generated => {
-                // Consecutive 1 kHz QPs are close.
-                Box::new(ActiveSetSolver::warm_started(
-                    &osc::QP,
-                    &osc::solver::KKT,
-                    limits,
-                )?)
-            }
-        };
+        let solver = solver.build(&osc::QP, Some(&osc::solver::KKT), &values, budget_s)?;
         let mut posture = [0.0; osc::NJ];
         posture.copy_from_slice(&q0[7..]);
         Ok(OscController {

@@ -18,7 +18,8 @@ use crate::types::{Mode, Side};
 use cassie_generated::mpc::{self, Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, Plan};
 use cassie_support::mpc::VariantKind;
 use cassie_support::{
-    ActiveSetSolver, Limits, MpcPlan, QpSolver, QpValues, SolveError, SolveInfo, Tunable,
+    ActiveSetSolver, KktTables, Limits, MpcPlan, QpSolver, QpStructure, QpValues, SolveError,
+    SolveInfo, Tunable,
 };
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
@@ -60,39 +61,10 @@ pub struct RecordedQp {
 
 impl MpcSolver {
     fn new(mpc: &'static Mpc, solver: SolverChoice, budget_s: f64) -> Result<Self, SolveError> {
-        let limits = Limits {
-            time_limit_s: budget_s,
-            ..Limits::default()
-        };
         let input = mpc.default_input();
         let values = mpc.values(&input);
-        let qp: Box<dyn QpSolver + Send> = match solver {
-            #[cfg(feature = "clarabel")]
-            SolverChoice::Clarabel => Box::new(cassie_support::ClarabelQp::new(
-                &mpc.structure,
-                &values,
-                limits,
-            )?),
-            #[cfg(not(feature = "clarabel"))]
-            SolverChoice::Clarabel => {
-                return Err(SolveError::Setup {
-                    qp: mpc.structure.name,
-                    reason: "this build has no Clarabel (enable the `clarabel` feature)".into(),
-                });
-            }
-            SolverChoice::Generated => {
-                let tables = mpc::solver_tables(mpc).ok_or_else(|| SolveError::BadStructure {
-                    qp: mpc.structure.name,
-                    reason: "no generated solver tables for this instance".into(),
-                })?;
-                // Consecutive 200 Hz solves of one instance differ a little.
-                Box::new(ActiveSetSolver::warm_started(
-                    &mpc.structure,
-                    tables,
-                    limits,
-                )?)
-            }
-        };
+        let tables = mpc::solver_tables(mpc);
+        let qp = solver.build(&mpc.structure, tables, &values, budget_s)?;
         Ok(Self {
             mpc,
             qp,
@@ -144,6 +116,48 @@ pub enum SolverChoice {
     Generated,
     /// Clarabel, the generic reference solver (builds with the `clarabel` feature only).
     Clarabel,
+}
+
+impl SolverChoice {
+    /// The solver of this choice for one QP structure of a controller, with a wall-time
+    /// budget per solve (`budget_s`, seconds): Clarabel set up on `values`, or the active set
+    /// over the generated KKT `tables`, warm-started (consecutive QPs of a controller differ
+    /// little).
+    pub fn build(
+        self,
+        structure: &'static QpStructure,
+        tables: Option<&'static KktTables>,
+        values: &QpValues,
+        budget_s: f64,
+    ) -> Result<Box<dyn QpSolver + Send>, SolveError> {
+        let limits = Limits {
+            time_limit_s: budget_s,
+            ..Limits::default()
+        };
+        match self {
+            #[cfg(feature = "clarabel")]
+            SolverChoice::Clarabel => Ok(Box::new(cassie_support::ClarabelQp::new(
+                structure, values, limits,
+            )?)),
+            #[cfg(not(feature = "clarabel"))]
+            SolverChoice::Clarabel => {
+                let _ = (tables, values, limits);
+                Err(SolveError::Setup {
+                    qp: structure.name,
+                    reason: "this build has no Clarabel (enable the `clarabel` feature)".into(),
+                })
+            }
+            SolverChoice::Generated => {
+                let tables = tables.ok_or_else(|| SolveError::BadStructure {
+                    qp: structure.name,
+                    reason: "no generated solver tables for this instance".into(),
+                })?;
+                Ok(Box::new(ActiveSetSolver::warm_started(
+                    structure, tables, limits,
+                )?))
+            }
+        }
+    }
 }
 
 /// How avoidance half-spaces are linearised.
