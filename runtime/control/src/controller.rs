@@ -197,10 +197,12 @@ pub struct ControllerConfig {
     pub mpc_schedule: MpcSchedule,
     pub estimator: EstimatorParams,
     pub supervisor: SupervisorConfig,
-    /// The motors' torque falls with their speed (Cassie's do: the drives clip to
-    /// [`crate::robot::speed_torque_limit`]); the OSC then bounds each torque by it. Off only
-    /// for a simulated robot with ideal actuators.
-    pub motor_speed_limit: bool,
+    /// The robot has Cassie's drives: a motor's torque falls with its speed (the drives clip to
+    /// [`crate::robot::speed_torque_limit`]) and reaches the joint 3 ms late. The OSC then
+    /// bounds each torque by that limit and damps the knee-spring mode the two let grow
+    /// ([`crate::osc::SPRING_MODE_DAMPING`]). Off only for a simulated robot with ideal
+    /// actuators.
+    pub cassie_drives: bool,
     /// Wall-time budget of one OSC solve, s (see [`OscController::with_budget`]); the MPC's
     /// is [`PlannerConfig::solve_budget_s`]. Unbounded by default; [`Self::realtime_budgets`]
     /// sets the robot's.
@@ -221,7 +223,7 @@ impl Default for ControllerConfig {
             mpc_schedule: MpcSchedule::default(),
             estimator: EstimatorParams::default(),
             supervisor: SupervisorConfig::default(),
-            motor_speed_limit: true,
+            cassie_drives: true,
             osc_budget_s: f64::INFINITY,
         }
     }
@@ -488,7 +490,7 @@ impl Controller {
         let planner = Planner::new(&config.planner, [0.0, 0.0], feet)?;
         let gait = planner.gait;
         let mut osc = OscController::with_budget(config.planner.solver, &k, config.osc_budget_s)?;
-        osc.set_motor_speed_limit(config.motor_speed_limit);
+        osc.set_cassie_drives(config.cassie_drives);
         let mpc = MpcWorker::spawn(planner)?;
         Ok(Controller {
             estimator: Estimator::with_params(&k, &[0.0; NV], config.estimator),

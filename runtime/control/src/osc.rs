@@ -52,6 +52,20 @@ pub const SWING_FORCE_N: f64 = 1.0;
 /// Acceleration target of the rigid (spring) joints per unit of their velocity, 1/s: the QP
 /// holds them rigid but asks their measured oscillation to decay at this rate.
 pub const SPRING_DAMPING: f64 = 50.0;
+/// Viscous damping across each shin spring, N m s/rad: the knee actuator in series with the
+/// spring adds this times the spring's rate to the QP's torque. The knee rotor (armature 0.093
+/// kg m^2) rings against the 1500 N m/rad spring at about 20 Hz, a mode the QP's rigid-spring
+/// model cannot see. Through Cassie's interface the 3 ms torque delay and the speed-dependent
+/// torque limit let it grow until the rotor passes its no-load speed, where the drive gives no
+/// torque, and the stance knee folds. This damper (damping ratio about 0.16 on that mode) is
+/// outside the QP on purpose: inside, the QP would cancel it. Only with Cassie's drives
+/// ([`OscController::set_cassie_drives`]); ideal actuators keep the QP's torque. Measured on the estimate through
+/// Cassie's interface, 10 stepping scenarios x 7 pelvis heights: 39 -> 54 of 70 end as they
+/// should (README, "Whole-body control").
+pub const SPRING_MODE_DAMPING: f64 = 4.0;
+/// Per rigid (shin spring) joint, the actuator in series with it: the knee, whose joint
+/// directly precedes the spring in the leg's chain (checked in the tests).
+const SPRING_ACTUATORS: [usize; osc::NR] = [3, 8];
 /// Ticks a failed solve may reuse the last good torques before they decay.
 pub const HOLD_TICKS: u32 = 20;
 
@@ -133,8 +147,9 @@ pub struct OscController {
 
     last_tau: [f64; NU],
     last_forces: [f64; 3 * osc::NP],
-    /// Bound the torques by the motors' speed-dependent limit (else the constant limits).
-    motor_speed_limit: bool,
+    /// Cassie's drives (the default): bound the torques by the motors' speed-dependent limit
+    /// and damp the knee-spring mode; else the constant limits and no damper (ideal actuators).
+    cassie_drives: bool,
     failures: u32,
     pub total_failures: u64,
 }
@@ -176,15 +191,17 @@ impl OscController {
 
             last_tau: [0.0; NU],
             last_forces: [0.0; 3 * osc::NP],
-            motor_speed_limit: true,
+            cassie_drives: true,
             failures: 0,
             total_failures: 0,
         })
     }
 
-    /// Whether the torque bounds follow the motors' speed (the default) or stay constant.
-    pub fn set_motor_speed_limit(&mut self, on: bool) {
-        self.motor_speed_limit = on;
+    /// Whether the robot has Cassie's drives (the default: the torque bounds follow the motors'
+    /// speed and the knees damp the spring mode) or ideal actuators (constant bounds, no
+    /// damper).
+    pub fn set_cassie_drives(&mut self, on: bool) {
+        self.cassie_drives = on;
         if !on {
             self.cmd.torque_limit = osc::TORQUE_LIMIT;
         }
@@ -237,8 +254,15 @@ impl OscController {
                     .copy_from_slice(&x[osc::IX_TAU..osc::IX_TAU + NU]);
                 self.last_forces
                     .copy_from_slice(&x[osc::IX_F..osc::IX_F + 3 * osc::NP]);
+                let mut tau = self.last_tau;
+                if self.cassie_drives {
+                    for (&u, &d) in SPRING_ACTUATORS.iter().zip(&osc::RIGID_DOFS) {
+                        let limit = self.cmd.torque_limit[u];
+                        tau[u] = (tau[u] + SPRING_MODE_DAMPING * v[d]).clamp(-limit, limit);
+                    }
+                }
                 OscOutput {
-                    tau: self.last_tau,
+                    tau,
                     forces: self.last_forces,
                     status: if solve_status == SolveStatus::Solved {
                         OscStatus::Solved
@@ -307,7 +331,7 @@ impl OscController {
         // The motors give less torque as they speed up (the drives clip to it): bound the QP's
         // torques by what each motor can give at its present speed, so that the plan is one the
         // robot can execute.
-        if self.motor_speed_limit {
+        if self.cassie_drives {
             for (i, &d) in ACTUATED_DOFS.iter().enumerate() {
                 self.cmd.torque_limit[i] =
                     speed_torque_limit(osc::TORQUE_LIMIT[i], v[d], NO_LOAD_SPEED_RAD_S[i]);
@@ -446,5 +470,60 @@ mod tests {
                 "{choice:?}: sum fz {fz} vs weight {w}"
             );
         }
+    }
+
+    /// Each spring's damping actuator is the knee in series with it: the actuator's joint is
+    /// the one just before the spring in the chain, and its name says knee.
+    #[test]
+    fn the_spring_dampers_act_through_the_knees() {
+        for (&u, &d) in SPRING_ACTUATORS.iter().zip(&osc::RIGID_DOFS) {
+            assert_eq!(ACTUATED_DOFS[u] + 1, d);
+            let name = cassie_generated::cassie::JOINT_NAMES[ACTUATED_DOFS[u] - 6];
+            assert!(name.ends_with("knee"), "{name}");
+        }
+    }
+
+    /// The damper adds `SPRING_MODE_DAMPING` times the spring rate to the knee's QP torque and
+    /// nothing to any other torque: its power on the rotor-against-spring mode (knee rate minus
+    /// the spring's) is negative, so it only takes energy out; and it stays within the limit.
+    #[test]
+    fn the_spring_damper_opposes_the_spring_mode_within_the_limit() {
+        let q = cassie_generated::cassie::KEYFRAME_Q;
+        let mut c = OscController::new(SolverChoice::Generated, &q).unwrap();
+        let rest = c.tick(0.0, &q, &[0.0; NV], &reference(&q));
+        assert_eq!(rest.tau, c.last_tau);
+        let mut c = OscController::new(SolverChoice::Generated, &q).unwrap();
+        let mut v = [0.0; NV];
+        // The left rotor moves one way and its spring the other (the 20 Hz mode).
+        v[osc::RIGID_DOFS[0]] = 2.0;
+        v[osc::RIGID_DOFS[0] - 1] = -2.0;
+        let out = c.tick(0.0, &q, &v, &reference(&q));
+        assert_eq!(out.status, OscStatus::Solved);
+        for (u, (&with, &qp)) in out.tau.iter().zip(&c.last_tau).enumerate() {
+            let added = with - qp;
+            if u == SPRING_ACTUATORS[0] {
+                // Exact up to rounding of one addition.
+                assert!((added - SPRING_MODE_DAMPING * 2.0).abs() < 1e-9, "{added}");
+                assert!(added * v[osc::RIGID_DOFS[0] - 1] < 0.0);
+            } else {
+                assert_eq!(added, 0.0, "actuator {u}");
+            }
+        }
+        // A spring rate far beyond any real one saturates at the knee's limit, not beyond.
+        v[osc::RIGID_DOFS[0]] = 1e6;
+        let out = c.tick(0.001, &q, &v, &reference(&q));
+        let u = SPRING_ACTUATORS[0];
+        if out.status == OscStatus::Failed {
+            assert_eq!(out.tau, c.last_tau);
+        } else {
+            assert_eq!(out.tau[u], osc::TORQUE_LIMIT[u]);
+        }
+        // Ideal actuators: no damper, the QP's torque as it is.
+        let mut c = OscController::new(SolverChoice::Generated, &q).unwrap();
+        c.set_cassie_drives(false);
+        v[osc::RIGID_DOFS[0]] = 2.0;
+        let out = c.tick(0.0, &q, &v, &reference(&q));
+        assert_eq!(out.status, OscStatus::Solved);
+        assert_eq!(out.tau, c.last_tau);
     }
 }

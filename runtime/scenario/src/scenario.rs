@@ -380,7 +380,7 @@ impl Scenario {
             mpc_velocity: self.mujoco.mpc_velocity,
             sway: self.mujoco.sway,
             mpc_schedule: schedule,
-            motor_speed_limit: self.mujoco.robot_io == RobotIo::Cassie,
+            cassie_drives: self.mujoco.robot_io == RobotIo::Cassie,
             ..ControllerConfig::default()
         }
         .with_schedule_budgets()

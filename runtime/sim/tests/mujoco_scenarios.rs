@@ -216,13 +216,12 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
-    // Measured 1.48 m/s, lateral -0.012 m/s.
+    // On the estimate through Cassie's interface: measured 1.48 m/s, lateral 0.055 m/s.
     assert_tracks_within_10_percent(&s, [1.5, 0.0]);
-    // The estimator beside the controller (which runs on the true state here), in the heading
-    // frame: measured 0.035 / 0.026 / 0.028 m/s RMS (0.045 in x before a rocking foot's
-    // horizontal measurement was trusted less) and 0.23 / 0.16 / 0.22 m/s at most. Bounds: the
-    // issue's 0.05 m/s RMS; 0.3 m/s at most, above the 0.2, which it does not meet yet
-    // (the largest errors are at touchdowns).
+    // The estimator the controller runs on, in the heading frame: measured 0.033 / 0.039 /
+    // 0.019 m/s RMS and 0.25 / 0.19 / 0.19 m/s at most. Bounds: the 0.05 m/s RMS;
+    // 0.3 m/s at most, above the 0.2, which x does not meet yet (the largest errors
+    // are at touchdowns).
     for (k, (rms, max)) in wb
         .estimator_heading_vel_rms_error_mps
         .iter()
@@ -246,12 +245,14 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
         "lateral CoM speed {vy_start} m/s at the start"
     );
     // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
-    // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Tolerance: the
-    // CoM moves up to ~5 mm between 200 Hz solves.
+    // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Both in the
+    // controller's frame: the estimate's position drifts from the plant's (0.2 m laterally by
+    // 8 s here), so the plant's CoM is not comparable. Tolerance: the CoM moves up to ~5 mm
+    // between 200 Hz solves.
     for x in r.log.records.iter().filter(|x| x.mode == Mode::Step) {
         let d = [
-            (x.cop_in_world[0] - x.com_in_world[0]).abs(),
-            (x.cop_in_world[1] - x.com_in_world[1]).abs(),
+            (x.cop_in_world[0] - x.com_ctrl[0]).abs(),
+            (x.cop_in_world[1] - x.com_ctrl[1]).abs(),
         ];
         assert!(
             d[0] <= 0.8 + 5e-3 && d[1] <= 0.3 + 5e-3,
@@ -308,9 +309,11 @@ fn steps_around_two_crossing_obstacles_and_back_to_the_target() {
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 15.99, "ended at {} s", s.simulated_s);
+    // On the estimate through Cassie's interface: clearance measured 0.28 m.
     let clearance = s.min_clearance_m.expect("obstacles were present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // Back at the target (1.5, 0) once both have passed (measured within 0.25 m).
+    // Back at the target (1.5, 0) once both have passed: the plant's CoM, which the estimate's
+    // drift (0.9 cm per metre here) also moves; measured within 0.11 m.
     let d = (s.final_com_m[0] - 1.5).hypot(s.final_com_m[1]);
     assert!(d < 0.35, "final CoM {:?}", s.final_com_m);
 }
