@@ -59,13 +59,26 @@ pub const SPRING_DAMPING: f64 = 50.0;
 /// torque limit let it grow until the rotor passes its no-load speed, where the drive gives no
 /// torque, and the stance knee folds. This damper (damping ratio about 0.16 on that mode) is
 /// outside the QP on purpose: inside, the QP would cancel it. Only with Cassie's drives
-/// ([`OscController::set_cassie_drives`]); ideal actuators keep the QP's torque. Measured on the estimate through
-/// Cassie's interface, 10 stepping scenarios x 7 pelvis heights: 39 -> 54 of 70 end as they
-/// should (README, "Whole-body control").
+/// ([`OscController::set_cassie_drives`]); ideal actuators keep the QP's torque. Measured on
+/// the estimate through Cassie's interface, 10 stepping scenarios x 7 pelvis heights: 39 -> 54
+/// of 70 end as they should (README, "Whole-body control").
 pub const SPRING_MODE_DAMPING: f64 = 4.0;
-/// Per rigid (shin spring) joint, the actuator in series with it: the knee, whose joint
-/// directly precedes the spring in the leg's chain (checked in the tests).
-const SPRING_ACTUATORS: [usize; osc::NR] = [3, 8];
+/// Per rigid (shin spring) joint, the actuator in series with it: the one whose joint directly
+/// precedes the spring in the leg's chain (the knee; the tests check the name). A spring with
+/// no such actuator fails the build.
+const SPRING_ACTUATORS: [usize; osc::NR] = {
+    let mut out = [0; osc::NR];
+    let mut k = 0;
+    while k < osc::NR {
+        let mut u = 0;
+        while ACTUATED_DOFS[u] + 1 != osc::RIGID_DOFS[k] {
+            u += 1; // Out of bounds (a compile error) if no actuator precedes the spring.
+        }
+        out[k] = u;
+        k += 1;
+    }
+    out
+};
 /// Ticks a failed solve may reuse the last good torques before they decay.
 pub const HOLD_TICKS: u32 = 20;
 
@@ -476,6 +489,7 @@ mod tests {
     /// the one just before the spring in the chain, and its name says knee.
     #[test]
     fn the_spring_dampers_act_through_the_knees() {
+        assert_eq!(SPRING_ACTUATORS, [3, 8]);
         for (&u, &d) in SPRING_ACTUATORS.iter().zip(&osc::RIGID_DOFS) {
             assert_eq!(ACTUATED_DOFS[u] + 1, d);
             let name = cassie_generated::cassie::JOINT_NAMES[ACTUATED_DOFS[u] - 6];
@@ -509,15 +523,13 @@ mod tests {
                 assert_eq!(added, 0.0, "actuator {u}");
             }
         }
-        // A spring rate far beyond any real one saturates at the knee's limit, not beyond.
-        v[osc::RIGID_DOFS[0]] = 1e6;
+        // A spring rate whose damping torque alone (4 x 60 = 240 N m) exceeds the knee's
+        // 195 N m limit saturates at the limit, not beyond (the QP still solves there).
+        v[osc::RIGID_DOFS[0]] = 60.0;
         let out = c.tick(0.001, &q, &v, &reference(&q));
         let u = SPRING_ACTUATORS[0];
-        if out.status == OscStatus::Failed {
-            assert_eq!(out.tau, c.last_tau);
-        } else {
-            assert_eq!(out.tau[u], osc::TORQUE_LIMIT[u]);
-        }
+        assert_ne!(out.status, OscStatus::Failed);
+        assert_eq!(out.tau[u], osc::TORQUE_LIMIT[u]);
         // Ideal actuators: no damper, the QP's torque as it is.
         let mut c = OscController::new(SolverChoice::Generated, &q).unwrap();
         c.set_cassie_drives(false);
