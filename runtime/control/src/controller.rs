@@ -68,6 +68,19 @@ pub const HEIGHT_RAMP_S: f64 = 1.0;
 pub const ESTIMATOR_SETTLE_S: f64 = 0.03;
 /// Touchdown detection: the swing foot counts as down within this height of the stance foot.
 pub const CONTACT_HEIGHT_M: f64 = 0.003;
+/// A swing foot that has stopped descending also counts as down within this slope times its
+/// horizontal distance from the stance foot, above [`CONTACT_HEIGHT_M`]. The relative height is
+/// measured along the estimate's vertical, so a tilt between it and the ground (the IMU's roll
+/// or pitch error, a floor's slope) reads as a height difference that grows with the feet's
+/// separation. tan 1 degree: the estimator's roll/pitch error target. Measured (MuJoCo walking
+/// sideways, on the estimate through Cassie's interface): a foot truly down read 3.1-5.3 mm
+/// above the stance foot for 70 ms (roll error 0.35 degrees over 0.57 m), single support ran
+/// 38 ms late and the CoM reached 1.08 m/s, past what the next step could catch.
+pub const GROUND_TILT_TOLERANCE: f64 = 0.0175;
+/// Descent speed below which a low swing foot has stopped, m/s. The swing reference still
+/// descends at 0.1 m/s at (and after) the scheduled touchdown, so a foot tracking it in the air
+/// moves faster than this until the ground stops it.
+pub const STALLED_MPS: f64 = 0.03;
 /// A touchdown is not detected before this fraction of the step period (lift-off transients).
 pub const TOUCHDOWN_EARLIEST_PHASE: f64 = 0.6;
 /// A step overdue by this long ends without a detected contact (the planner must go on).
@@ -1226,21 +1239,35 @@ fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     std::array::from_fn(|i| a[i] - b[i])
 }
 
-/// Kinematic touchdown detection on flat ground: the swing foot's lower point (toe or heel) is
-/// within [`CONTACT_HEIGHT_M`] of the stance foot's lower point and not rising. Relative heights
-/// come from the leg kinematics and the pelvis orientation only, so the test holds on the
-/// estimate as on the true state (the estimator's absolute height may drift).
+/// Kinematic touchdown detection on flat ground ([`foot_down`]) from the swing foot's lower point
+/// (toe or heel) against the stance foot's. Relative heights come from the leg kinematics and
+/// the pelvis orientation only, so the test holds on the estimate as on the true state (the
+/// estimator's absolute height may drift).
 fn swing_foot_down(t: &Tick, v: &[f64; NV], swing: usize) -> bool {
-    let low = |k: usize| {
-        let p = foot_points(t, k);
-        p[0][2].min(p[1][2])
-    };
+    let (sw, st) = (foot_points(t, swing), foot_points(t, 1 - swing));
     let rows = [3 * 2 * swing + 2, 3 * (2 * swing + 1) + 2];
     let vz = rows
         .iter()
         .map(|&r| dot(&t.contact_jac[r * NV..(r + 1) * NV], v))
         .fold(f64::INFINITY, f64::min);
-    low(swing) - low(1 - swing) < CONTACT_HEIGHT_M && vz <= 0.05
+    let (a, b) = (mid(sw[0], sw[1]), mid(st[0], st[1]));
+    foot_down(
+        sw[0][2].min(sw[1][2]) - st[0][2].min(st[1][2]),
+        (a[0] - b[0]).hypot(a[1] - b[1]),
+        vz,
+    )
+}
+
+/// The swing foot is down: `dz` above the stance foot (m), `apart` from it horizontally (m),
+/// its points' fastest vertical velocity `vz` (m/s, up positive). Within [`CONTACT_HEIGHT_M`]
+/// and not rising; or, once stopped ([`STALLED_MPS`]), within the tilt allowance
+/// ([`GROUND_TILT_TOLERANCE`]) for that separation.
+fn foot_down(dz: f64, apart: f64, vz: f64) -> bool {
+    let not_rising = vz <= 0.05;
+    let stalled = vz >= -STALLED_MPS;
+    not_rising
+        && (dz < CONTACT_HEIGHT_M
+            || (stalled && dz < CONTACT_HEIGHT_M + GROUND_TILT_TOLERANCE * apart))
 }
 
 /// The CoM reference of a [`Sway`] about `com0` at `t_s`: position, velocity and acceleration.
@@ -1300,6 +1327,29 @@ mod tests {
         assert!(
             lockstep.planner.solve_budget_s.is_infinite() && lockstep.osc_budget_s.is_infinite()
         );
+    }
+
+    /// A descending foot counts as down only within the flat-ground band; a stopped one also
+    /// within the tilt allowance for its separation, never a rising one.
+    #[test]
+    fn touchdown_tolerates_a_tilted_ground_only_once_the_foot_stops() {
+        // The measured case: 4 mm above the stance foot, 0.57 m away, bouncing near rest.
+        assert!(foot_down(0.004, 0.57, -0.01));
+        assert!(
+            foot_down(0.002, 0.57, -0.3),
+            "the flat band holds while descending"
+        );
+        assert!(
+            !foot_down(0.004, 0.57, -0.1),
+            "still descending: in the air"
+        );
+        assert!(
+            !foot_down(0.004, 0.05, 0.0),
+            "close feet leave no room for a tilt"
+        );
+        assert!(!foot_down(0.002, 0.57, 0.2), "rising");
+        let band = CONTACT_HEIGHT_M + GROUND_TILT_TOLERANCE * 0.57;
+        assert!(foot_down(band - 1e-4, 0.57, 0.0) && !foot_down(band + 1e-4, 0.57, 0.0));
     }
 
     /// The lift-off state the weight shift aims for is on the LIPM's stepping-in-place orbit:
