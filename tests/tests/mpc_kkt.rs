@@ -23,6 +23,7 @@
 // Index loops mirror the formulation's subscripts (node k, axis, row i, column j).
 #![allow(clippy::needless_range_loop)]
 
+use cassie_codegen::spec::{Source, parse_mpc_spec};
 use cassie_generated::mpc::{Mpc, Plan, STAND};
 use cassie_support::Limits;
 use cassie_support::{ClarabelQp, QpValues, SolveStatus};
@@ -292,10 +293,23 @@ fn extracted_plans_obey_lipm_dynamics() {
             foot[1] += solver.x()[mpc.layout.step_dy[j]];
             assert_eq!(plan.footholds[j], foot, "{} foothold {j}", s.name);
         }
-        // Plans respect reachability |u - p| <= r_max (spec: [0.8, 0.3]) to the same tolerance.
+        // Plans respect reachability |u - p| <= r_max (from the spec) to the same tolerance.
+        let r_max = spec_r_max(mpc);
         for k in 0..n_int {
-            assert!((plan.cop[k][0] - plan.com[k][0]).abs() <= 0.8 + TOL);
-            assert!((plan.cop[k][1] - plan.com[k][2]).abs() <= 0.3 + TOL);
+            assert!((plan.cop[k][0] - plan.com[k][0]).abs() <= r_max[0] + TOL);
+            assert!((plan.cop[k][1] - plan.com[k][2]).abs() <= r_max[1] + TOL);
         }
     }
+}
+
+/// The spec's reachability bound of this MPC.
+fn spec_r_max(mpc: &Mpc) -> [f64; 2] {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let text = std::fs::read_to_string(root.join(mpc.spec_path)).expect("spec file");
+    let spec = parse_mpc_spec(&Source {
+        name: mpc.spec_path.to_string(),
+        text,
+    })
+    .expect("spec parses");
+    spec.r_max_m
 }
