@@ -244,8 +244,8 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
         vy_start < 0.5,
         "lateral CoM speed {vy_start} m/s at the start"
     );
-    // Reachability (step spec: |CoP - CoM| <= (0.8, 0.3) m at every node) holds for the CoP
-    // applied at every tick of the walk; the lateral bound is active at 1.5 m/s. Both in the
+    // Reachability (specs/mpc/step.toml: |CoP - CoM| <= (0.8, 0.4) m at every node) holds for
+    // the CoP applied at every tick of the walk. Both in the
     // controller's frame: the estimate's position drifts from the plant's (0.2 m laterally by
     // 8 s here), so the plant's CoM is not comparable. Tolerance: the CoM moves up to ~5 mm
     // between 200 Hz solves.
@@ -255,7 +255,7 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
             (x.cop_in_world[1] - x.com_ctrl[1]).abs(),
         ];
         assert!(
-            d[0] <= 0.8 + 5e-3 && d[1] <= 0.3 + 5e-3,
+            d[0] <= 0.8 + 5e-3 && d[1] <= 0.4 + 5e-3,
             "t {} s: |CoP - CoM| = {d:?}",
             x.t_s
         );
