@@ -54,6 +54,17 @@ impl VelocitySchedule {
         Ok(s)
     }
 
+    /// The same schedule with `dv` added to every velocity (same times).
+    pub fn shifted(&self, dv: [f64; 2]) -> Self {
+        let add = |v: [f64; 2]| [v[0] + dv[0], v[1] + dv[1]];
+        let mut s = *self;
+        s.initial = add(s.initial);
+        for e in &mut s.entries[..s.len] {
+            e.1 = add(e.1);
+        }
+        s
+    }
+
     /// The velocity in force at `t_s`.
     pub fn velocity_at(&self, t_s: f64) -> [f64; 2] {
         self.entries[..self.len]
@@ -87,6 +98,14 @@ impl Command {
             _ => [0.0, 0.0],
         }
     }
+
+    /// A velocity command with `dv` added throughout; the others as they are.
+    pub fn shifted(&self, dv: [f64; 2]) -> Command {
+        match self {
+            Command::Velocity(s) => Command::Velocity(s.shifted(dv)),
+            other => *other,
+        }
+    }
 }
 
 #[cfg(test)]
@@ -106,5 +125,19 @@ mod tests {
         let long = vec![(0.0, [0.0; 2]); MAX_SCHEDULE + 1];
         assert!(VelocitySchedule::new([0.0; 2], &long).is_err());
         assert_eq!(Command::Hold.velocity_at(3.0), [0.0, 0.0]);
+    }
+
+    #[test]
+    fn a_shifted_schedule_adds_to_every_velocity_and_keeps_the_times() {
+        let s = VelocitySchedule::new([0.1, 0.0], &[(1.0, [0.5, 0.0]), (2.0, [1.0, 0.2])]).unwrap();
+        let c = Command::Velocity(s).shifted([-0.1, 0.05]);
+        for (t, v) in [(0.5, [0.0, 0.05]), (1.5, [0.4, 0.05]), (2.5, [0.9, 0.25])] {
+            let got = c.velocity_at(t);
+            assert!(
+                (got[0] - v[0]).abs() < 1e-12 && (got[1] - v[1]).abs() < 1e-12,
+                "{got:?}"
+            );
+        }
+        assert_eq!(Command::Hold.shifted([1.0, 1.0]), Command::Hold);
     }
 }

@@ -47,6 +47,7 @@ use crate::osc::{OscController, OscError, OscReference, OscStatus};
 use crate::planner::{Gait, Planner, PlannerConfig, PlannerError, Switch, TickSolves};
 use crate::robot::NU;
 use crate::sensors::Sensors;
+use crate::speed_trim::SpeedTrim;
 use crate::supervisor::{PacketInfo, SafetyTelemetry, Supervisor, SupervisorConfig, TickSafety};
 use crate::swing::SwingTrajectory;
 use crate::types::{Mode, Side};
@@ -491,6 +492,8 @@ pub struct Controller {
     landed_early: Option<Side>,
     /// The weight shift under way after a switch to stepping.
     shift: Option<WeightShift>,
+    /// The walking command's integral trim (stepping under a velocity command only).
+    speed_trim: SpeedTrim,
 }
 
 impl Controller {
@@ -528,6 +531,7 @@ impl Controller {
             contact: SpringContact::default(),
             overdue_since: None,
             landed_early: None,
+            speed_trim: SpeedTrim::default(),
             shift: None,
             config,
         })
@@ -694,6 +698,19 @@ impl Controller {
         }
         if self.gait.step_overdue() && self.landed_early.is_none() {
             self.overdue_since.get_or_insert(t_s);
+        }
+        if self.gait.mode == Mode::Step && matches!(input.command, Command::Velocity(_)) {
+            let com = [com_c[0], com_c[1]];
+            self.speed_trim.tick(
+                dt,
+                input.command.velocity_at(t_s),
+                input.tracks.clearance(com),
+            );
+            if touchdown.is_some() {
+                self.speed_trim.touchdown(t_s, com);
+            }
+        } else {
+            self.speed_trim.reset();
         }
 
         // A weight shift after a switch ends once the CoM would stay with the stance foot (or
@@ -955,6 +972,7 @@ impl Controller {
         self.replan = false;
         self.touched_down_at = [f64::NEG_INFINITY; 2];
         self.contact = SpringContact::default();
+        self.speed_trim.reset();
         self.overdue_since = None;
         self.landed_early = None;
         self.shift = None;
@@ -977,7 +995,7 @@ impl Controller {
             x0: x0_mpc,
             gait: self.gait,
             tracks: *input.tracks,
-            command: *input.command,
+            command: input.command.shifted(self.speed_trim.offset()),
         });
         let latency = match self.config.mpc_schedule {
             MpcSchedule::Lockstep { latency_ticks } => u64::from(latency_ticks.max(1)),

@@ -24,6 +24,7 @@ pub mod planner;
 pub mod robot;
 pub mod rt;
 pub mod sensors;
+pub mod speed_trim;
 pub mod supervisor;
 pub mod swing;
 pub mod types;
