@@ -122,7 +122,7 @@ mod tests {
     /// Each variant changes exactly the one setting it is named for.
     #[test]
     fn variants_change_one_setting_each() {
-        let sc = load("specs/scenarios/mujoco/walk_sideways.toml");
+        let sc = load("specs/scenarios/mujoco/static_obstacle.toml");
         let vs = variants(&sc);
         let names: Vec<_> = vs.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(

@@ -107,14 +107,11 @@ fn an_unrecoverable_shove_ends_the_run_as_a_fall() {
     );
 }
 
-// The stance scenarios (stand, sway, push, stance avoidance, fall), stepping in place, the mode
-// switch and its mirror, the paper's two hardware setups (Fig. 8A/B) and the pushes taken by
-// stepping run on the estimate through Cassie's interface (`robot_io = "cassie"`: quantised
-// encoders, filtered velocities, the 3 ms torque delay, the VN-100's errors), as the robot would;
-// stepping in place on the true state uses it too. Walking and the obstacle scenarios still use
-// the ideal interface and the true state: through Cassie's interface walking forward falls from
-// the motors' speed-dependent torque limit, sideways is 13 % fast, and the obstacle scenarios
-// survive in 1-2 of 5 sweep variants (README, "Whole-body control").
+// Every MuJoCo scenario but one runs on the estimate through Cassie's interface
+// (`robot_io = "cassie"`: quantised encoders, filtered velocities, the 3 ms torque delay, the
+// VN-100's errors), as the robot would; stepping in place on the true state uses it too. The
+// static obstacle still uses the ideal interface and the true state: on the estimate it passes
+// in 3 of 5 sweep variants (README, "Whole-body control").
 
 #[test]
 fn stance_scenarios_use_the_robots_interface_and_its_estimate() {
@@ -131,6 +128,9 @@ fn stance_scenarios_use_the_robots_interface_and_its_estimate() {
         "hardware_large_radius",
         "push_step_lateral",
         "push_step_forward",
+        "walk_forward",
+        "walk_sideways",
+        "two_obstacles",
     ] {
         let path = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../../specs/scenarios/mujoco")
@@ -265,8 +265,8 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
 #[test]
 fn walks_sideways_at_0_5_m_s_within_10_percent() {
     // With the ALIP velocity and the periodic-gait lateral reference (see the scenario file;
-    // with the CoM velocity it overshoots to 0.6-1.0 m/s and falls at 8.2 s). Measured
-    // 0.500 m/s, forward drift -0.005 m/s.
+    // with the CoM velocity it overshoots to 0.6-1.0 m/s and falls at 8.2 s), on the estimate
+    // through Cassie's interface. Measured 0.495 m/s, forward drift -0.022 m/s.
     let s = run("walk_sideways");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
