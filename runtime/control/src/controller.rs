@@ -343,6 +343,9 @@ pub struct Telemetry {
     /// CoP of the plan in force (NaN under a sway reference).
     pub cop_in_world: [f64; 2],
     pub cmd_vel: [f64; 2],
+    /// The offset the speed trim adds to the walking command the MPCs get, m/s
+    /// ([`crate::speed_trim`]; zero unless stepping under a velocity command).
+    pub speed_trim: [f64; 2],
     /// The gait's footholds (left, right).
     pub feet: [[f64; 2]; 2],
     /// CoM position and velocity of the state the controller used.
@@ -859,6 +862,7 @@ impl Controller {
             rho_input_m: self.rho,
             cop_in_world: cop,
             cmd_vel: input.command.velocity_at(t_s),
+            speed_trim: self.speed_trim.offset(),
             feet: self.gait.feet,
             com: com_c,
             com_vel: comv_c,
@@ -923,6 +927,7 @@ impl Controller {
             rho_input_m: self.rho,
             cop_in_world: nan2,
             cmd_vel: input.command.velocity_at(t_s),
+            speed_trim: self.speed_trim.offset(),
             feet: self.gait.feet,
             com,
             com_vel,

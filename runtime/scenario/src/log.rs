@@ -78,6 +78,8 @@ pub struct WholeBodyRecord {
     /// True whole-body centre of mass and its reference.
     pub com_true: [f64; 3],
     pub com_ref: [f64; 3],
+    /// The speed trim's offset to the walking command the MPCs got, m/s (x, y).
+    pub speed_trim: [f64; 2],
     /// Wall time of the OSC this tick (dynamics, PD laws, QP fill and solve), microseconds.
     pub osc_solve_us: f64,
     /// Wall time of the state estimator's update this tick, microseconds.

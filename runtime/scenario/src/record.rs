@@ -139,6 +139,7 @@ impl Recorder {
             com_true: wt.map_or(nan3, |w| w.com),
             // The CoM height is not tracked (the pelvis height is): no z reference.
             com_ref: [t.com_ref[0], t.com_ref[1], f64::NAN],
+            speed_trim: t.speed_trim,
             osc_solve_us: t.timing.osc_us,
             estimator_us: t.timing.estimator_us,
             tick_us: t.timing.tick_us,
@@ -249,6 +250,7 @@ impl Recorder {
             pelvis_ref: nan3,
             com_true: w.com,
             com_ref: nan3,
+            speed_trim: nan2,
             osc_solve_us: f64::NAN,
             estimator_us: f64::NAN,
             tick_us: f64::NAN,

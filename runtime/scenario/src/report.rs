@@ -80,7 +80,8 @@ pub fn write_logs(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError>
 /// right_y, mpc_solves, mpc_failures, mpc_fallbacks` (empty on ticks without a plan), then
 /// `obs{i}_x, obs{i}_y` per obstacle, then for the whole-body controller `tau_<motor>` (10),
 /// `osc_f_<point>_<x|y|z>` (12), `pelvis_est_<x..yaw>`, `pelvis_est_v<x|y|z>`,
-/// `pelvis_ref_<x|y|z>`, `com_ref_<x|y|z>`, `osc_status`, `safety_mode`. Floats use Rust's shortest round-trip
+/// `pelvis_ref_<x|y|z>`, `com_ref_<x|y|z>`, `speed_trim_v<x|y>` (the offset the speed trim added
+/// to the walking command the MPCs got), `osc_status`, `safety_mode`. Floats use Rust's shortest round-trip
 /// formatting (NaN for an absent obstacle).
 pub fn write_control_csv(log: &RunLog, w: &mut impl Write) -> std::io::Result<()> {
     let n_obs = obstacle_count(log);
@@ -103,6 +104,7 @@ pub fn write_control_csv(log: &RunLog, w: &mut impl Write) -> std::io::Result<()
         cols.extend(XYZ.iter().map(|a| format!("pelvis_est_v{a}")));
         cols.extend(XYZ.iter().map(|a| format!("pelvis_ref_{a}")));
         cols.extend(XYZ.iter().map(|a| format!("com_ref_{a}")));
+        cols.extend(["speed_trim_vx".into(), "speed_trim_vy".into()]);
         cols.push("osc_status".into());
         cols.push("safety_mode".into());
         write!(w, ",{}", cols.join(","))?;
@@ -153,6 +155,7 @@ pub fn write_control_csv(log: &RunLog, w: &mut impl Write) -> std::io::Result<()
                         .chain(&wb.pelvis_vel_est)
                         .chain(&wb.pelvis_ref)
                         .chain(&wb.com_ref)
+                        .chain(&wb.speed_trim)
                     {
                         write!(w, ",{v}")?;
                     }
@@ -168,7 +171,7 @@ pub fn write_control_csv(log: &RunLog, w: &mut impl Write) -> std::io::Result<()
 }
 
 /// Whole-body columns of `log.csv`.
-const CONTROL_WHOLE_BODY_COLUMNS: usize = 10 + 12 + 6 + 3 + 3 + 3 + 2;
+const CONTROL_WHOLE_BODY_COLUMNS: usize = 10 + 12 + 6 + 3 + 3 + 3 + 2 + 2;
 /// Whole-body columns of `plant.csv`.
 const PLANT_WHOLE_BODY_COLUMNS: usize = 6 + 6 + 3 + 3;
 
@@ -1804,6 +1807,7 @@ mod tests {
                 pelvis_ref: [0.0, sway, 0.9],
                 com_true: [0.02, sway * 0.98, 0.85],
                 com_ref: [0.02, sway, 0.85],
+                speed_trim: [0.0; 2],
                 osc_solve_us: 15.0 + (k % 7) as f64,
                 estimator_us: 2.0,
                 tick_us: 25.0 + (k % 7) as f64,
