@@ -14,6 +14,12 @@ pub const HEIGHT_STEP_M: f64 = 0.05;
 /// Duration factor of the longer variant.
 pub const LONGER: f64 = 1.3;
 
+/// `x` rounded to `1 / per_unit` (a variant's value as a user would write it in the file: the
+/// loops are chaotic enough that 0.9 + 0.05 = 0.9500000000000001 and 0.95 end differently).
+fn as_written(x: f64, per_unit: f64) -> f64 {
+    (x * per_unit).round() / per_unit
+}
+
 /// One scenario of a sweep, named for the table.
 #[derive(Debug, Clone)]
 pub struct Variant {
@@ -42,10 +48,8 @@ pub fn variants(sc: &Scenario) -> Vec<Variant> {
     match sc.backend {
         Backend::Mujoco => {
             for dz in [-HEIGHT_STEP_M, HEIGHT_STEP_M] {
-                let h = sc.mujoco.pelvis_height_m + dz;
-                add(format!("pelvis {h:.2} m"), &|v| {
-                    v.mujoco.pelvis_height_m = h
-                });
+                let h = as_written(sc.mujoco.pelvis_height_m + dz, 1e3);
+                add(format!("pelvis {h} m"), &|v| v.mujoco.pelvis_height_m = h);
             }
             let state = match sc.mujoco.state {
                 StateSource::GroundTruth => StateSource::Estimated,
@@ -69,7 +73,7 @@ pub fn variants(sc: &Scenario) -> Vec<Variant> {
             add(name.into(), &|v| v.linearization = lin);
         }
     }
-    let d = sc.duration_s * LONGER;
+    let d = as_written(sc.duration_s * LONGER, 1e3);
     add(format!("duration {d:.1} s"), &|v| v.duration_s = d);
     out
 }
@@ -138,10 +142,11 @@ mod tests {
         );
         let nominal = &vs[0].scenario;
         assert_eq!(vs[1].scenario.solver, SolverChoice::Clarabel);
-        assert!((vs[2].scenario.mujoco.pelvis_height_m - 0.85).abs() < 1e-12);
-        assert!((vs[3].scenario.mujoco.pelvis_height_m - 0.95).abs() < 1e-12);
+        // Exactly the values the names show, as a user would write them.
+        assert_eq!(vs[2].scenario.mujoco.pelvis_height_m, 0.85);
+        assert_eq!(vs[3].scenario.mujoco.pelvis_height_m, 0.95);
         assert_eq!(vs[4].scenario.mujoco.state, StateSource::Estimated);
-        assert!((vs[5].scenario.duration_s - 13.0).abs() < 1e-12);
+        assert_eq!(vs[5].scenario.duration_s, 13.0);
         for v in &vs[1..] {
             assert_eq!(v.scenario.command, nominal.command);
             assert_eq!(v.scenario.obstacles, nominal.obstacles);
