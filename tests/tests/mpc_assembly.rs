@@ -24,7 +24,7 @@
 // Index loops mirror the formulation's subscripts (node k, axis, row i, column j).
 #![allow(clippy::needless_range_loop)]
 
-use cassie_codegen::spec::{MpcSpec, Source, parse_mpc_spec};
+use cassie_codegen::spec::MpcSpec;
 use cassie_generated::mpc::{Input, MAX_OBSTACLES, MAX_STEPS, Mpc, NODES, STAND};
 use cassie_support::Side;
 use cassie_support::mpc::VariantKind;
@@ -32,7 +32,6 @@ use cassie_support::{Halfspace, QpValues, Tunable};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::collections::HashMap;
-use std::path::Path;
 
 const REL_TOL: f64 = 1e-12;
 
@@ -78,15 +77,9 @@ fn interval_coefficients(mpc: &Mpc, h: f64) -> [f64; 6] {
     }
 }
 
-fn spec_of(mpc: &Mpc) -> MpcSpec {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let text = std::fs::read_to_string(root.join(mpc.spec_path)).expect("spec file");
-    parse_mpc_spec(&Source {
-        name: mpc.spec_path.to_string(),
-        text,
-    })
-    .expect("spec parses")
-}
+#[path = "common/mpc_spec.rs"]
+mod mpc_spec;
+use mpc_spec::spec_of;
 
 // ---------------------------------------------------------------------------------------------
 // Inputs.

@@ -23,7 +23,6 @@
 // Index loops mirror the formulation's subscripts (node k, axis, row i, column j).
 #![allow(clippy::needless_range_loop)]
 
-use cassie_codegen::spec::{Source, parse_mpc_spec};
 use cassie_generated::mpc::{Mpc, Plan, STAND};
 use cassie_support::Limits;
 use cassie_support::{ClarabelQp, QpValues, SolveStatus};
@@ -38,8 +37,11 @@ fn instances() -> Vec<&'static Mpc> {
         .collect()
 }
 
+#[path = "common/mpc_spec.rs"]
+mod mpc_spec;
 #[path = "common/random_mpc.rs"]
 mod random_mpc;
+use mpc_spec::spec_of;
 use random_mpc::scenario;
 
 fn inf_norm(v: &[f64]) -> f64 {
@@ -294,22 +296,10 @@ fn extracted_plans_obey_lipm_dynamics() {
             assert_eq!(plan.footholds[j], foot, "{} foothold {j}", s.name);
         }
         // Plans respect reachability |u - p| <= r_max (from the spec) to the same tolerance.
-        let r_max = spec_r_max(mpc);
+        let r_max = spec_of(mpc).r_max_m;
         for k in 0..n_int {
             assert!((plan.cop[k][0] - plan.com[k][0]).abs() <= r_max[0] + TOL);
             assert!((plan.cop[k][1] - plan.com[k][2]).abs() <= r_max[1] + TOL);
         }
     }
-}
-
-/// The spec's reachability bound of this MPC.
-fn spec_r_max(mpc: &Mpc) -> [f64; 2] {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let text = std::fs::read_to_string(root.join(mpc.spec_path)).expect("spec file");
-    let spec = parse_mpc_spec(&Source {
-        name: mpc.spec_path.to_string(),
-        text,
-    })
-    .expect("spec parses");
-    spec.r_max_m
 }
