@@ -33,8 +33,8 @@ struct Stride {
     cmd_integral: [f64; 2],
     /// Touchdowns since the stride began.
     steps: u32,
-    /// The command at the stride's first tick (NaN before it).
-    cmd0: [f64; 2],
+    /// The command at the stride's first tick.
+    cmd0: Option<[f64; 2]>,
     /// An obstacle came within the freeze clearance, or the command changed.
     frozen: bool,
 }
@@ -64,10 +64,8 @@ impl SpeedTrim {
             for (i, c) in s.cmd_integral.iter_mut().enumerate() {
                 *c += cmd[i] * dt;
             }
-            if s.cmd0[0].is_nan() {
-                s.cmd0 = cmd;
-            }
-            s.frozen |= clearance < TRIM_FREEZE_CLEARANCE_M || cmd != s.cmd0;
+            let cmd0 = *s.cmd0.get_or_insert(cmd);
+            s.frozen |= clearance < TRIM_FREEZE_CLEARANCE_M || cmd != cmd0;
         }
     }
 
@@ -79,7 +77,7 @@ impl SpeedTrim {
             com0: com,
             cmd_integral: [0.0; 2],
             steps: 0,
-            cmd0: [f64::NAN; 2],
+            cmd0: None,
             frozen: false,
         };
         let Some(mut s) = self.stride else {
