@@ -106,7 +106,11 @@ fn controller_against_server(realtime: bool) {
         .unwrap()
     });
     let robot = rx.recv_timeout(Duration::from_secs(30)).unwrap();
-    let out = std::env::temp_dir().join(format!("cassie-udp-bench-{}", std::process::id()));
+    let out_guard = tempfile::Builder::new()
+        .prefix("cassie-udp-bench-")
+        .tempdir()
+        .unwrap();
+    let out = out_guard.path().to_path_buf();
     let report = cassie_robot::run(
         &sc,
         &cassie_robot::ControlOptions {

@@ -213,7 +213,11 @@ fn real_spec_parses_with_its_robot() {
 /// workspace copy (MPC and robot specs) whose OSC spec names an unknown robot.
 #[test]
 fn generator_reports_located_osc_errors() {
-    let tmp = std::env::temp_dir().join(format!("bad_osc_specs_{}", std::process::id()));
+    let guard = tempfile::Builder::new()
+        .prefix("bad_osc_specs-")
+        .tempdir()
+        .expect("temp dir");
+    let tmp = guard.path();
     for dir in ["specs/mpc", "specs/robot", "specs/osc"] {
         std::fs::create_dir_all(tmp.join(dir)).expect("temp dir");
     }
@@ -226,8 +230,7 @@ fn generator_reports_located_osc_errors() {
     }
     let bad = FIXTURES.load("unknown_robot");
     std::fs::write(tmp.join("specs/osc/osc.toml"), &bad.text).expect("write OSC spec");
-    let result = cassie_codegen::generate(&tmp);
-    let _ = std::fs::remove_dir_all(&tmp);
+    let result = cassie_codegen::generate(tmp);
     match result {
         Err(cassie_codegen::CodegenError::Osc(e)) => {
             let first = &e.errors[0];

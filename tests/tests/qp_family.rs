@@ -9,11 +9,12 @@ fn bench_dir() -> PathBuf {
     qp_family::default_benchmark_dir(&Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cassie-qpfam-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory, removed when the guard drops.
+fn temp_dir(name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("cassie-qpfam-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
 #[test]
@@ -29,7 +30,8 @@ fn every_benchmark_instance_meets_the_accuracy_bounds() {
 
 #[test]
 fn malformed_family_files_get_typed_errors() {
-    let d = temp_dir("bad");
+    let d_tmp = temp_dir("bad");
+    let d = d_tmp.path();
     let json = |name: &str, body: &str| {
         let p = d.join(name);
         std::fs::write(&p, body).unwrap();
@@ -62,9 +64,10 @@ fn malformed_family_files_get_typed_errors() {
             .contains("dimensions differ from the rest of family T"),
         "{e}"
     );
-    let empty = temp_dir("empty");
+    let empty_tmp = temp_dir("empty");
+    let empty = empty_tmp.path();
     assert!(matches!(
-        qp_family::load(&[empty]),
+        qp_family::load(&[empty.to_path_buf()]),
         Err(FamilyError::Empty(_))
     ));
     let missing = d.join("missing.json");
@@ -72,7 +75,6 @@ fn malformed_family_files_get_typed_errors() {
         qp_family::load(&[missing]),
         Err(FamilyError::Io { .. })
     ));
-    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// `--json` carries each instance's solution: the objective it reports is the one its `x` gives,

@@ -28,7 +28,8 @@ fn stand(duration_s: f64) -> Scenario {
 }
 
 fn run(test: &str, sc: &Scenario, faults: FaultPlan) -> (ControlReport, ServerReport) {
-    let (c, s) = over_udp_with(sc, true, &out_dir(test, "controller"), faults);
+    let out = out_dir(test, "controller");
+    let (c, s) = over_udp_with(sc, true, out.path(), faults);
     let link = c.summary.link.as_ref().expect("a link summary");
     let t = &link.tick_latency;
     eprintln!(

@@ -53,11 +53,11 @@ push = [{ t_s = 0.8, duration_s = 0.1, force_n = [0.0, 20.0, 0.0] }]
         let name = io.as_str();
         let (result, summary) = cassie_sim::simulate(&sc, |_| {}).expect("in process");
         let in_process = out_dir("equivalence", &format!("{name}-in-process"));
-        cassie_sim::write_outputs(&in_process, &result, &summary, false).expect("write");
+        cassie_sim::write_outputs(in_process.path(), &result, &summary, false).expect("write");
         let udp = out_dir("equivalence", &format!("{name}-controller"));
-        let (control, server) = over_udp(&sc, false, &udp);
+        let (control, server) = over_udp(&sc, false, udp.path());
         let server_dir = out_dir("equivalence", &format!("{name}-server"));
-        cassie_sim::server::write_outputs(&server_dir, &server).expect("server outputs");
+        cassie_sim::server::write_outputs(server_dir.path(), &server).expect("server outputs");
 
         assert_eq!(server.end, EndReason::Duration, "{name}");
         assert_eq!(server.rejected_packets, 0, "{name}");
@@ -73,14 +73,14 @@ push = [{ t_s = 0.8, duration_s = 0.1, force_n = [0.0, 20.0, 0.0] }]
             "{name}: lockstep answers every packet"
         );
         let (a, b) = (
-            read(&in_process.join("log.csv")),
-            read(&udp.join("log.csv")),
+            read(&in_process.path().join("log.csv")),
+            read(&udp.path().join("log.csv")),
         );
         assert_eq!(a.lines().count(), 1 + 1300, "{name}");
         assert!(a == b, "{name}: controller logs differ (in process vs UDP)");
         let (a, b) = (
-            read(&in_process.join("plant.csv")),
-            read(&server_dir.join("plant.csv")),
+            read(&in_process.path().join("plant.csv")),
+            read(&server_dir.path().join("plant.csv")),
         );
         assert_eq!(a.lines().count(), 1 + 1300, "{name}");
         assert!(
@@ -110,7 +110,8 @@ fn stands_10_s_over_udp() {
     let mut sc = sc;
     sc.duration_s = 10.0;
     sc.mujoco.robot_io = RobotIo::Ideal;
-    let (control, server) = over_udp(&sc, false, &out_dir("stand", "controller"));
+    let out = out_dir("stand", "controller");
+    let (control, server) = over_udp(&sc, false, out.path());
     assert_eq!(server.end, EndReason::Duration, "server ended early");
     assert_eq!(server.steps, 20_000);
     assert!(
@@ -152,7 +153,8 @@ fn the_mode_switch_over_udp_ends_as_in_process() {
     sc.mujoco.state = StateSource::Estimated;
     sc.mujoco.robot_io = RobotIo::Ideal;
     let (_, in_process) = cassie_sim::simulate(&sc, |_| {}).expect("in process");
-    let (control, server) = over_udp(&sc, false, &out_dir("mode_switch", "controller"));
+    let out = out_dir("mode_switch", "controller");
+    let (control, server) = over_udp(&sc, false, out.path());
     let udp = &control.summary;
     let switches = |s: &cassie_scenario::summary::Summary| {
         s.mode_switches
@@ -190,7 +192,8 @@ fn stands_in_real_time_over_udp() {
     let mut sc = Scenario::load(&root().join("specs/scenarios/mujoco/stand.toml")).expect("stand");
     sc.duration_s = 3.0;
     sc.mujoco.robot_io = RobotIo::Ideal;
-    let (control, server) = over_udp(&sc, true, &out_dir("realtime", "controller"));
+    let out = out_dir("realtime", "controller");
+    let (control, server) = over_udp(&sc, true, out.path());
     assert!(
         server.result.events.is_empty(),
         "{:?}",

@@ -15,12 +15,12 @@ fn binary() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_cassie-avoid"))
 }
 
-/// A fresh, empty directory for one test (removed first if a previous run left it).
-fn temp_dir(test: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("cassie-cli-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-    dir
+/// A fresh, empty directory for one test, removed when the guard drops.
+fn temp_dir(test: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("cassie-cli-{test}-"))
+        .tempdir()
+        .unwrap_or_else(|e| panic!("a temporary directory for {test}: {e}"))
 }
 
 fn run(args: &[&std::ffi::OsStr]) -> Output {
@@ -79,7 +79,8 @@ danger_radius = 0.9
 
 #[test]
 fn run_writes_log_summary_and_plots() {
-    let dir = temp_dir("run");
+    let dir_tmp = temp_dir("run");
+    let dir = dir_tmp.path();
     let scenario = dir.join("quiet.toml");
     std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
     let out_dir = dir.join("out");
@@ -168,12 +169,12 @@ fn run_writes_log_summary_and_plots() {
         assert!(bytes.len() > 1000, "{png}: only {} bytes", bytes.len());
         assert!(stdout.contains(&path.display().to_string()), "{stdout}");
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn no_plots_writes_log_and_summary_only() {
-    let dir = temp_dir("no_plots");
+    let dir_tmp = temp_dir("no_plots");
+    let dir = dir_tmp.path();
     let scenario = dir.join("short.toml");
     std::fs::write(
         &scenario,
@@ -200,13 +201,13 @@ fn no_plots_writes_log_and_summary_only() {
         .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
         .collect();
     assert!(pngs.is_empty(), "--no-plots wrote {pngs:?}");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A malformed scenario: exit code 2, a `file:line:col: message` on stderr, nothing written.
 #[test]
 fn malformed_scenario_exits_2_with_a_located_message() {
-    let dir = temp_dir("malformed");
+    let dir_tmp = temp_dir("malformed");
+    let dir = dir_tmp.path();
     let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
     let out_dir = dir.join("out");
     let out = run(&[
@@ -243,12 +244,12 @@ fn malformed_scenario_exits_2_with_a_located_message() {
         stderr.contains("fixtures/bad_scenarios/syntax_error.toml:3:17: invalid float"),
         "{stderr}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn missing_scenario_file_names_the_path() {
-    let dir = temp_dir("missing");
+    let dir_tmp = temp_dir("missing");
+    let dir = dir_tmp.path();
     let missing = dir.join("does_not_exist.toml");
     let out = run(&[
         "run".as_ref(),
@@ -268,14 +269,14 @@ fn missing_scenario_file_names_the_path() {
         "{stderr}"
     );
     assert!(!dir.join("out").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `backend = "mujoco"` with a model file that does not exist: a clear error naming the path,
 /// not a panic, and no outputs.
 #[test]
 fn mujoco_backend_with_a_missing_model_names_the_path() {
-    let dir = temp_dir("mujoco_missing");
+    let dir_tmp = temp_dir("mujoco_missing");
+    let dir = dir_tmp.path();
     let scenario = dir.join("mujoco.toml");
     let missing = dir.join("no_such_scene.xml");
     std::fs::write(
@@ -303,13 +304,13 @@ fn mujoco_backend_with_a_missing_model_names_the_path() {
         "the message must name the model path:\n{stderr}"
     );
     assert!(!dir.join("out").join("log.csv").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A short MuJoCo run through the CLI writes the whole-body plots and summary section.
 #[test]
 fn mujoco_run_writes_whole_body_outputs() {
-    let dir = temp_dir("mujoco_run");
+    let dir_tmp = temp_dir("mujoco_run");
+    let dir = dir_tmp.path();
     let scenario = dir.join("mujoco.toml");
     std::fs::write(
         &scenario,
@@ -347,7 +348,6 @@ fn mujoco_run_writes_whole_body_outputs() {
             .is_some_and(|x| x > 0.0),
         "{summary}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Command-line mistakes are clap's usage errors (exit 2), not panics.
@@ -370,7 +370,8 @@ fn usage_errors_exit_2() {
 /// quiet stand ends `S1` in every variant. A bad file exits 2 with the located message.
 #[test]
 fn sweep_tabulates_the_variants_of_a_scenario() {
-    let dir = temp_dir("sweep");
+    let dir_tmp = temp_dir("sweep");
+    let dir = dir_tmp.path();
     let scenario = dir.join("quiet.toml");
     std::fs::write(&scenario, QUIET_SCENARIO).unwrap();
     let out = run(&["sweep".as_ref(), scenario.as_os_str()]);
@@ -403,7 +404,6 @@ fn sweep_tabulates_the_variants_of_a_scenario() {
         "{}",
         describe(&out)
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A free loopback UDP port (bound and released: the OS will not hand it out again at once).
@@ -419,7 +419,8 @@ fn free_port() -> u16 {
 /// files; the server renders the robot with the scenario's obstacle where a renderer exists.
 #[test]
 fn sim_server_and_control_over_loopback() {
-    let dir = temp_dir("udp");
+    let dir_tmp = temp_dir("udp");
+    let dir = dir_tmp.path();
     let scenario = dir.join("avoid.toml");
     std::fs::write(
         &scenario,
@@ -506,7 +507,6 @@ robot_io = "ideal"
         "{}",
         describe(&server)
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The command exits 2 (bad input), without a panic, saying `says` on stderr.
@@ -527,7 +527,8 @@ fn assert_rejected(args: &[&str], says: &str) {
 /// on the reduced model.
 #[test]
 fn table1_runs_a_row_and_rejects_bad_input() {
-    let dir = temp_dir("table1");
+    let dir_tmp = temp_dir("table1");
+    let dir = dir_tmp.path();
     let out = run(&[
         "table1".as_ref(),
         "--backend".as_ref(),
@@ -575,7 +576,6 @@ fn table1_runs_a_row_and_rejects_bad_input() {
     ] {
         assert_rejected(args, says);
     }
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// `pushes` on MuJoCo Cassie (on the estimate through Cassie's interface, as the default base
@@ -584,7 +584,8 @@ fn table1_runs_a_row_and_rejects_bad_input() {
 /// as the scenario tests of those pushes assert. Bad input exits 2 with a message.
 #[test]
 fn pushes_runs_a_grid_and_rejects_bad_input() {
-    let dir = temp_dir("pushes");
+    let dir_tmp = temp_dir("pushes");
+    let dir = dir_tmp.path();
     let out = run(&[
         "pushes".as_ref(),
         "--forces".as_ref(),
@@ -656,7 +657,6 @@ fn pushes_runs_a_grid_and_rejects_bad_input() {
     .unwrap();
     let lipm = lipm.to_str().expect("a UTF-8 temp path");
     assert_rejected(&["pushes", "--scenario", lipm], "backend = \"mujoco\"");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// A short MuJoCo stand with an obstacle beside the robot, in view of the camera.
@@ -714,7 +714,8 @@ fn ffprobe(path: &Path) -> serde_json::Value {
 #[test]
 fn mujoco_run_writes_video_and_snapshots_without_changing_the_run() {
     use cassie_sim::capture::{SNAPSHOT_SIZE, VIDEO_FPS, VIDEO_SIZE};
-    let dir = temp_dir("capture");
+    let dir_tmp = temp_dir("capture");
+    let dir = dir_tmp.path();
     let scenario = dir.join("capture.toml");
     std::fs::write(&scenario, CAPTURE_SCENARIO).unwrap();
     let run_to = |out: &Path, extra: &[&str]| {
@@ -769,14 +770,14 @@ fn mujoco_run_writes_video_and_snapshots_without_changing_the_run() {
         s["outcome"].clone()
     };
     assert_eq!(outcome(&with), outcome(&without));
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// What cannot be captured is refused with a clear message (exit 2) before anything runs:
 /// bad `--snapshots` lists, a snapshot after the end, a reduced-model scenario, no ffmpeg.
 #[test]
 fn bad_capture_requests_are_refused_before_the_run() {
-    let dir = temp_dir("capture_bad");
+    let dir_tmp = temp_dir("capture_bad");
+    let dir = dir_tmp.path();
     let scenario = dir.join("capture.toml");
     std::fs::write(&scenario, CAPTURE_SCENARIO).unwrap();
     let lipm = dir.join("lipm.toml");
@@ -852,14 +853,14 @@ fn bad_capture_requests_are_refused_before_the_run() {
         "{stderr}"
     );
     assert!(!out_dir.join("log.csv").exists(), "ran without ffmpeg");
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// Without an offscreen renderer the run completes and says why there are no pictures. glvnd's
 /// libEGL (Debian's) finds no EGL driver when pointed at a vendor file that does not exist.
 #[test]
 fn mujoco_run_without_a_renderer_completes_without_pictures() {
-    let dir = temp_dir("capture_no_egl");
+    let dir_tmp = temp_dir("capture_no_egl");
+    let dir = dir_tmp.path();
     let scenario = dir.join("capture.toml");
     std::fs::write(
         &scenario,
@@ -887,5 +888,4 @@ fn mujoco_run_without_a_renderer_completes_without_pictures() {
     }
     assert!(out_dir.join("summary.json").is_file());
     assert!(!out_dir.join("video.mp4").exists() && !out_dir.join("snapshots.png").exists());
-    let _ = std::fs::remove_dir_all(&dir);
 }

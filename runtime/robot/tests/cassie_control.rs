@@ -6,7 +6,7 @@
 use cassie_scenario::RobotIo;
 use cassie_sim::server::{EndReason, ServerEvent, ServerOptions, ServerReport};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -17,11 +17,12 @@ fn binary() -> &'static Path {
     Path::new(env!("CARGO_BIN_EXE_cassie-control"))
 }
 
-fn temp_dir(test: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cassie-control-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A fresh directory for one test, removed when the guard drops.
+fn temp_dir(test: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("cassie-control-{test}-"))
+        .tempdir()
+        .unwrap()
 }
 
 const STAND: &str = r#"
@@ -82,7 +83,8 @@ fn control(scenario: &Path, robot: SocketAddr, out: &Path, extra: &[&str]) -> Co
 
 #[test]
 fn a_lockstep_run_writes_its_logs_and_summary() {
-    let dir = temp_dir("lockstep");
+    let dir_tmp = temp_dir("lockstep");
+    let dir = dir_tmp.path();
     let scenario = dir.join("stand.toml");
     std::fs::write(&scenario, STAND).unwrap();
     let (addr, _stop, server) = server(Some(1.0));
@@ -127,7 +129,8 @@ fn a_lockstep_run_writes_its_logs_and_summary() {
 /// and zero-torque packets sent last.
 #[test]
 fn ctrl_c_stops_cleanly_with_zero_torque() {
-    let dir = temp_dir("sigint");
+    let dir_tmp = temp_dir("sigint");
+    let dir = dir_tmp.path();
     let scenario = dir.join("stand.toml");
     std::fs::write(
         &scenario,
@@ -168,7 +171,8 @@ fn ctrl_c_stops_cleanly_with_zero_torque() {
 
 #[test]
 fn ground_truth_and_a_silent_robot_are_clear_errors() {
-    let dir = temp_dir("errors");
+    let dir_tmp = temp_dir("errors");
+    let dir = dir_tmp.path();
     let gt = dir.join("gt.toml");
     std::fs::write(&gt, format!("{STAND}[mujoco]\nstate = \"ground_truth\"\n")).unwrap();
     let nobody: SocketAddr = {
@@ -226,7 +230,8 @@ fn ground_truth_and_a_silent_robot_are_clear_errors() {
 #[test]
 fn a_lost_packet_is_sent_again_and_lockstep_goes_on() {
     use cassie_abi::{CassieOut, Header, decode_controller_packet, encode_robot_packet};
-    let dir = temp_dir("retransmit");
+    let dir_tmp = temp_dir("retransmit");
+    let dir = dir_tmp.path();
     let scenario = dir.join("stand.toml");
     std::fs::write(
         &scenario,

@@ -1519,13 +1519,12 @@ fn plot_com_tracking(log: &RunLog, path: &Path) -> PlotResult {
 mod tests {
     use super::*;
 
-    /// Fresh, unique directory under the system temp dir (kept after the test for inspection).
-    fn test_dir(name: &str) -> PathBuf {
-        let dir =
-            std::env::temp_dir().join(format!("runtime-report-test-{}-{name}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).expect("create test dir");
-        dir
+    /// A fresh directory under the system temp dir, removed when the guard drops.
+    fn test_dir(name: &str) -> tempfile::TempDir {
+        tempfile::Builder::new()
+            .prefix(&format!("runtime-report-test-{name}-"))
+            .tempdir()
+            .expect("create test dir")
     }
 
     /// 6 s at 1 kHz: CoM on a circle, one obstacle sweeping in -y (present 1..5 s), stepping from
@@ -1648,10 +1647,11 @@ mod tests {
     #[test]
     fn logs_have_headers_and_one_row_per_record() {
         let log = synthetic_log();
-        let dir = test_dir("csv");
-        let written = write_logs(&log, &dir).unwrap();
+        let dir_tmp = test_dir("csv");
+        let dir = dir_tmp.path();
+        let written = write_logs(&log, dir).unwrap();
         assert_eq!(written.len(), 3);
-        let c = read_csv(&dir, "log.csv");
+        let c = read_csv(dir, "log.csv");
         assert_eq!(
             c[0].join(","),
             "t_s,mode,stance,rho_input_m,com_x,com_y,com_vx,com_vy,cop_x,cop_y,cmd_vx,cmd_vy,\
@@ -1668,7 +1668,7 @@ mod tests {
         assert_eq!(c[2][4].parse::<f64>().unwrap(), log.records[1].com_ctrl[0]);
         assert!(c[2501][2] == "left" || c[2501][2] == "right");
         // The plant's file: true CoM and clearance.
-        let p = read_csv(&dir, "plant.csv");
+        let p = read_csv(dir, "plant.csv");
         assert_eq!(p[0].join(","), "t_s,com_x,com_y,com_vx,com_vy,clearance_m");
         assert_eq!(p[1][5], "inf");
         assert_eq!(
@@ -1676,7 +1676,7 @@ mod tests {
             log.records[1].com_in_world[0]
         );
         // Timing: only there.
-        let t = read_csv(&dir, "timing.csv");
+        let t = read_csv(dir, "timing.csv");
         assert_eq!(
             t[0].join(","),
             "t_s,mpc_solve_us,mpc_late,osc_us,estimator_us,tick_us"
@@ -1690,19 +1690,21 @@ mod tests {
     fn logs_of_a_run_without_plant_have_no_plant_file() {
         let mut log = empty_log();
         log.has_plant = false;
-        let dir = test_dir("csv-empty");
-        let written = write_logs(&log, &dir).unwrap();
+        let dir_tmp = test_dir("csv-empty");
+        let dir = dir_tmp.path();
+        let written = write_logs(&log, dir).unwrap();
         let names: Vec<_> = written
             .iter()
             .map(|p| p.file_name().unwrap().to_str().unwrap())
             .collect();
         assert_eq!(names, ["log.csv", "timing.csv"]);
-        assert_eq!(read_csv(&dir, "log.csv").len(), 1);
+        assert_eq!(read_csv(dir, "log.csv").len(), 1);
     }
 
     #[test]
     fn logs_into_missing_dir_is_io_error() {
-        let dir = test_dir("csv-missing").join("no/such/dir");
+        let dir_tmp = test_dir("csv-missing");
+        let dir = dir_tmp.path().join("no/such/dir");
         let err = write_logs(&empty_log(), &dir).unwrap_err();
         assert!(matches!(err, ReportError::Io { .. }));
         assert!(err.to_string().contains("log.csv"));
@@ -1710,8 +1712,9 @@ mod tests {
 
     #[test]
     fn plots_of_synthetic_log_are_pngs() {
-        let dir = test_dir("plots");
-        let paths = write_plots(&synthetic_log(), &dir).unwrap();
+        let dir_tmp = test_dir("plots");
+        let dir = dir_tmp.path();
+        let paths = write_plots(&synthetic_log(), dir).unwrap();
         let names: Vec<_> = paths
             .iter()
             .map(|p| p.file_name().unwrap().to_str().unwrap())
@@ -1825,9 +1828,10 @@ mod tests {
     #[test]
     fn logs_with_whole_body_have_extra_columns() {
         let log = whole_body_log();
-        let dir = test_dir("csv-wb");
-        write_logs(&log, &dir).unwrap();
-        let c = read_csv(&dir, "log.csv");
+        let dir_tmp = test_dir("csv-wb");
+        let dir = dir_tmp.path();
+        write_logs(&log, dir).unwrap();
+        let c = read_csv(dir, "log.csv");
         let header = &c[0];
         assert_eq!(header.len(), 21 + CONTROL_WHOLE_BODY_COLUMNS);
         assert_eq!(header[21], "tau_left_hip_roll");
@@ -1853,7 +1857,7 @@ mod tests {
             c[2][col(header, "com_ref_y")].parse::<f64>().unwrap(),
             wb.com_ref[1]
         );
-        let p = read_csv(&dir, "plant.csv");
+        let p = read_csv(dir, "plant.csv");
         assert_eq!(p[0].len(), 6 + PLANT_WHOLE_BODY_COLUMNS);
         assert_eq!(
             p[2][col(&p[0], "grf_right_z")].parse::<f64>().unwrap(),
@@ -1863,7 +1867,7 @@ mod tests {
             p[2][col(&p[0], "com_true_y")].parse::<f64>().unwrap(),
             wb.com_true[1]
         );
-        let t = read_csv(&dir, "timing.csv");
+        let t = read_csv(dir, "timing.csv");
         assert_eq!(t[2][4].parse::<f64>().unwrap(), wb.estimator_us);
         assert_eq!(t[2][5].parse::<f64>().unwrap(), wb.tick_us);
     }
@@ -1871,8 +1875,9 @@ mod tests {
     #[test]
     fn whole_body_plots_are_written_and_deterministic() {
         let log = whole_body_log();
-        let dir = test_dir("plots-wb");
-        let paths = write_plots(&log, &dir).unwrap();
+        let dir_tmp = test_dir("plots-wb");
+        let dir = dir_tmp.path();
+        let paths = write_plots(&log, dir).unwrap();
         let names: Vec<_> = paths
             .iter()
             .map(|p| p.file_name().unwrap().to_str().unwrap().to_string())
@@ -1893,8 +1898,9 @@ mod tests {
         for p in &paths {
             assert_png(p);
         }
-        let again = test_dir("plots-wb-again");
-        for (a, b) in paths.iter().zip(write_plots(&log, &again).unwrap()) {
+        let again_tmp = test_dir("plots-wb-again");
+        let again = again_tmp.path();
+        for (a, b) in paths.iter().zip(write_plots(&log, again).unwrap()) {
             assert_eq!(
                 std::fs::read(a).unwrap(),
                 std::fs::read(&b).unwrap(),
@@ -1907,8 +1913,9 @@ mod tests {
 
     #[test]
     fn plots_of_walking_log_are_pngs() {
-        let dir = test_dir("plots-walking");
-        for p in write_plots(&walking_log(), &dir).unwrap() {
+        let dir_tmp = test_dir("plots-walking");
+        let dir = dir_tmp.path();
+        for p in write_plots(&walking_log(), dir).unwrap() {
             assert_png(&p);
         }
         eprintln!("plots written to {}", dir.display());
@@ -1917,7 +1924,7 @@ mod tests {
     #[test]
     fn plots_of_degenerate_logs_do_not_panic() {
         // Empty log.
-        for p in write_plots(&empty_log(), &test_dir("plots-empty")).unwrap() {
+        for p in write_plots(&empty_log(), test_dir("plots-empty").path()).unwrap() {
             assert!(std::fs::read(&p).unwrap().starts_with(b"\x89PNG"));
         }
         // A single constant tick, NaN-only obstacle with no info, inf clearance, NaN thresholds.
@@ -1932,7 +1939,7 @@ mod tests {
         log.records[1].t_s = f64::NAN;
         log.records[1].com_in_world = [f64::NAN, 1e300];
         log.records[1].mode = Mode::Step;
-        for p in write_plots(&log, &test_dir("plots-single")).unwrap() {
+        for p in write_plots(&log, test_dir("plots-single").path()).unwrap() {
             assert!(std::fs::read(&p).unwrap().starts_with(b"\x89PNG"));
         }
         // Constant series over time, stepping to the end.
@@ -1944,7 +1951,7 @@ mod tests {
             r.rho_input_m = 0.0;
             r.mode = Mode::Step;
         }
-        for p in write_plots(&log, &test_dir("plots-constant")).unwrap() {
+        for p in write_plots(&log, test_dir("plots-constant").path()).unwrap() {
             assert_png(&p);
         }
     }

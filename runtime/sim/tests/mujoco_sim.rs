@@ -543,8 +543,11 @@ fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64) {
 #[test]
 fn renders_the_robot_headless_or_says_why_not() {
     let mut sim = load();
-    let dir = std::env::temp_dir().join(format!("runtime-mujoco-render-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::Builder::new()
+        .prefix("runtime-mujoco-render-")
+        .tempdir()
+        .unwrap();
+    let dir = tmp.path();
     let path = dir.join("cassie_home.png");
     let start = Instant::now();
     match sim.render_png(&path, 640, 480, RenderView::default()) {

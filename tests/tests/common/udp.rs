@@ -9,15 +9,17 @@ use cassie_scenario::Scenario;
 use cassie_sim::faults::FaultPlan;
 use cassie_sim::server::{ServerEvent, ServerOptions, ServerReport};
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-pub fn out_dir(test: &str, what: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("cassie-udp-{}-{test}/{what}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    d
+/// A fresh output directory, removed when the guard drops (each run writes megabytes of logs).
+pub fn out_dir(test: &str, what: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("cassie-udp-{test}-{what}-"))
+        .tempdir()
+        .expect("a temporary directory")
 }
 
 /// Runs `sc` over UDP without faults (see [`over_udp_with`]).
