@@ -1,9 +1,17 @@
 //! Contact-aided pelvis state estimator: from what the robot measures ([`Sensors`]) to the
 //! reduced-model state `(q, v)` of [`cassie_generated::cassie`].
 //!
-//! - Orientation and angular velocity: the IMU directly, its heading at start removed (the
-//!   world frame's x axis is the robot's heading when the controller started); the IMU frame is
-//!   the pelvis frame ([`crate::robot::IMU_OFFSET_IN_PELVIS`], no rotation).
+//! - Angular velocity: the gyro. Orientation: the gyro integrated, corrected by a 2-state
+//!   Kalman filter on the tilt error (world x and y rotations) and, slowly, the heading. The
+//!   tilt is measured by the floor: contact points on flat ground are at one height, so any
+//!   height difference the kinematics put between two of them (toe and heel of a flat foot;
+//!   the two feet in double support) is the estimate's tilt times their horizontal
+//!   separation. The IMU's own attitude is a weak measurement of the tilt and pulls the heading
+//!   with [`EstimatorParams::heading_tau_s`]; its error is correlated over seconds, and its
+//!   roll error (0.35 degrees over the 0.57 m between the feet) read a landed foot as still
+//!   3-5 mm up (MuJoCo walking sideways through Cassie's interface). The world frame's x axis
+//!   is the robot's heading when the controller started; the IMU frame is the pelvis frame
+//!   ([`crate::robot::IMU_OFFSET_IN_PELVIS`], no rotation).
 //! - Joints: hip roll/yaw/pitch, knee and foot from the motor encoders (output side); shin and
 //!   tarsus from the joint encoders, their rates by differencing the encoder angle between
 //!   updates ([`SPRING_JOINTS`]: the joint encoders' own velocity is an IIR with milliseconds of
@@ -189,8 +197,28 @@ pub struct EstimatorParams {
     /// Flat, level ground: a contact point anchors at the height the first contact points had
     /// (the floor), not at the drifting estimate. Leg odometry alone lets the height error
     /// accumulate step by step (2-5 mm per step, measured in MuJoCo stepping); with flat
-    /// ground the height is observable. Off for uneven terrain.
+    /// ground the height is observable. Off for uneven terrain. Also switches the floor's tilt
+    /// measurements (module docs).
     pub flat_ground: bool,
+    /// Attitude random walk of the integrated gyro, rad per sqrt(s): the VN-100's 10 deg/h bias
+    /// turns the attitude by 5e-5 rad/s; four times that covers its angle random walk
+    /// (3e-5 rad per sqrt(s)) and the one-tick staleness of the sample at 10 rad/s impacts.
+    pub gyro_drift_std: f64,
+    /// Initial tilt uncertainty, rad: the VN-100's roll/pitch accuracy bound, 0.5 deg.
+    pub init_tilt_std: f64,
+    /// The IMU's attitude error, rad, and its correlation time, s (the `cassie` interface's
+    /// model of the onboard filter: 0.25 deg, 5 s). Taken each tick with the variance of a white
+    /// error carrying the same information, `std^2 2 tau / dt`.
+    pub imu_tilt_std: f64,
+    pub imu_tilt_tau_s: f64,
+    /// Time constant of the heading's pull toward the IMU's heading, s. The integrated gyro
+    /// drifts by its bias (10 deg/h); the IMU's heading wanders about 1 deg over 30 s. 300 s
+    /// bounds the drift of a long run within about a degree and lets a 20 s run follow the gyro.
+    pub heading_tau_s: f64,
+    /// Height difference of two contact points both on the floor, m: the kinematics' noise
+    /// (0.1-0.3 mm), the contacts' penetration under different loads and feet that are flat
+    /// only within [`LIFT_M`]. 1 mm.
+    pub floor_pair_std: f64,
 }
 
 impl Default for EstimatorParams {
@@ -204,6 +232,12 @@ impl Default for EstimatorParams {
             init_pos_std: 0.001,
             init_vel_std: 0.01,
             flat_ground: true,
+            gyro_drift_std: 2e-4,
+            init_tilt_std: 0.5f64.to_radians(),
+            imu_tilt_std: 0.25f64.to_radians(),
+            imu_tilt_tau_s: 5.0,
+            heading_tau_s: 300.0,
+            floor_pair_std: 1e-3,
         }
     }
 }
@@ -240,8 +274,12 @@ impl RejectCounts {
     }
 }
 
-/// Per-axis 2-state covariance `[[pp, pv], [pv, vv]]`, stored as `[pp, pv, vv]`.
+/// Per-axis 2-state covariance `[[pp, pv], [pv, vv]]`, stored as `[pp, pv, vv]`; also the tilt
+/// error's `[[xx, xy], [xy, yy]]`.
 type Cov2 = [f64; 3];
+
+/// Chi-square with 1 degree of freedom at 99.9 %: the gate of a floor tilt measurement.
+const FLOOR_GATE: f64 = 10.8;
 
 /// Contact-aided pelvis state estimator. See the module docs.
 #[derive(Debug, Clone)]
@@ -251,7 +289,14 @@ pub struct Estimator {
     pos: [f64; 3],
     vel: [f64; 3],
     cov: [Cov2; 3],
+    /// Pelvis orientation (w, x, y, z), the integrated and corrected gyro.
     quat: [f64; 4],
+    /// Covariance of the tilt error `e` (world x, y), where true = exp(e) estimate.
+    tilt_cov: Cov2,
+    /// This tick's IMU attitude with the start heading removed, when it passed the checks.
+    imu_att: Option<[f64; 4]>,
+    /// The gyro passed its check this tick.
+    gyro_fresh: bool,
     omega: [f64; 3],
     /// Hinge angles and rates, reduced-model order (`q[7..]`, `v[6..]`).
     joint_q: [f64; 14],
@@ -300,6 +345,13 @@ impl Estimator {
             vel: [fin(v0[0]), fin(v0[1]), fin(v0[2])],
             cov: [[p0, 0.0, v0var]; 3],
             quat,
+            tilt_cov: [
+                params.init_tilt_std.powi(2),
+                0.0,
+                params.init_tilt_std.powi(2),
+            ],
+            imu_att: None,
+            gyro_fresh: false,
             omega: [fin(v0[3]), fin(v0[4]), fin(v0[5])],
             joint_q: std::array::from_fn(|k| fin(q0[7 + k])),
             joint_v: std::array::from_fn(|k| fin(v0[6 + k])),
@@ -330,9 +382,12 @@ impl Estimator {
         let mut est =
             Estimator::with_params(&cassie_generated::cassie::KEYFRAME_Q, &[0.0; NV], params);
         est.take_imu(s);
-        let yaw = quat_to_rpy(est.quat)[2];
-        est.heading_offset = [(-yaw / 2.0).cos(), 0.0, 0.0, (-yaw / 2.0).sin()];
-        est.quat = quat_mul(est.heading_offset, est.quat);
+        if let Some(m) = est.imu_att {
+            let yaw = quat_to_rpy(m)[2];
+            est.heading_offset = [(-yaw / 2.0).cos(), 0.0, 0.0, (-yaw / 2.0).sin()];
+            est.quat = quat_mul(est.heading_offset, m);
+            est.imu_att = Some(est.quat);
+        }
         est.take_joints(s);
         let mut q = [0.0; NQ];
         q[3..7].copy_from_slice(&est.quat);
@@ -386,6 +441,8 @@ impl Estimator {
         self.take_imu(s);
         self.take_joints(s);
         self.spring_rates(s, dt);
+        let dt_ok = dt.is_finite() && dt > 0.0 && dt <= 0.1;
+        self.attitude_predict(dt_ok.then_some(dt));
 
         // Predict. The accelerometer measures the IMU point; the pelvis origin's velocity is
         // the IMU's less the lever velocity `R (w x r)`, so the origin's velocity change is the
@@ -395,7 +452,7 @@ impl Estimator {
         // it was the largest error of the prediction.
         let lever = self.lever_velocity();
         let lever_prev = self.lever_prev.replace(lever);
-        if dt.is_finite() && dt > 0.0 && dt <= 0.1 {
+        if dt_ok {
             let mut a = self.imu_accel_world();
             if let Some(prev) = lever_prev {
                 for k in 0..3 {
@@ -430,6 +487,9 @@ impl Estimator {
         let rv = self.params.vel_std.powi(2);
         let mut taken = false;
         let mut flat_gated = [false; 2];
+        // Per foot whose measurement was taken: its points on the ground (world axes, relative
+        // to the pelvis), for the floor's tilt measurements.
+        let mut floor: [[Option<[f64; 3]>; 2]; 2] = [[None; 2]; 2];
         for (foot, &in_contact) in stance.iter().enumerate() {
             if !in_contact {
                 self.anchors[foot] = [None; 2];
@@ -535,6 +595,12 @@ impl Estimator {
                 self.kf_update(k, zp[k], zv[k], rp, rv);
             }
             taken = true;
+            for p in 0..2 {
+                floor[foot][p] = down[p].then_some(rel[p]);
+            }
+        }
+        if self.params.flat_ground {
+            self.floor_tilt(&floor);
         }
         // The lock-out runs while flat feet are gated and nothing is taken; a foot's steadiness
         // is measured over the updates it was gated in a row.
@@ -545,6 +611,111 @@ impl Estimator {
         }
         self.write_output();
         (self.q_out, self.v_out)
+    }
+
+    /// Attitude prediction over `dt` (none on the first tick or a bad `dt`): the gyro
+    /// integrated (not on a tick whose gyro was rejected), then the IMU's attitude as a weak
+    /// tilt measurement and a pull of the heading. Without a usable IMU attitude the gyro alone
+    /// carries the orientation.
+    fn attitude_predict(&mut self, dt: Option<f64>) {
+        let Some(dt) = dt else { return };
+        if self.gyro_fresh {
+            let w = self.omega.map(|x| x * dt);
+            self.quat = quat_mul(self.quat, quat_exp(w));
+            normalize_quat(&mut self.quat);
+        }
+        let q = self.params.gyro_drift_std.powi(2) * dt;
+        self.tilt_cov[0] += q;
+        self.tilt_cov[2] += q;
+        let Some(m) = self.imu_att else { return };
+        // exp(e) = m q^-1: the rotation, world frame, that takes the estimate to the IMU's.
+        let e = quat_log(quat_mul(m, quat_conj(self.quat)));
+        if !e.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        let r = self.params.imu_tilt_std.powi(2) * 2.0 * self.params.imu_tilt_tau_s / dt;
+        let [xx, xy, yy] = self.tilt_cov;
+        let (s11, s12, s22) = (xx + r, xy, yy + r);
+        let det = s11 * s22 - s12 * s12;
+        let mut corr = [0.0; 3];
+        if det.is_finite() && det > 0.0 {
+            // K = P S^-1 (2x2), correction K e_xy, P+ = (I - K) P.
+            let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
+            let k = [
+                xx * i11 + xy * i12,
+                xx * i12 + xy * i22,
+                xy * i11 + yy * i12,
+                xy * i12 + yy * i22,
+            ];
+            corr[0] = k[0] * e[0] + k[1] * e[1];
+            corr[1] = k[2] * e[0] + k[3] * e[1];
+            self.tilt_cov = sym2([
+                (1.0 - k[0]) * xx - k[1] * xy,
+                (1.0 - k[0]) * xy - k[1] * yy,
+                -k[2] * xx + (1.0 - k[3]) * xy,
+                -k[2] * xy + (1.0 - k[3]) * yy,
+            ]);
+        }
+        if self.params.heading_tau_s > 0.0 {
+            corr[2] = e[2] * (dt / self.params.heading_tau_s).min(1.0);
+        }
+        self.rotate_world(corr);
+    }
+
+    /// The floor's tilt measurements: every two points on the floor (toe and heel of a taken
+    /// foot, the feet's mean points when both were taken) are at one height, so their height
+    /// difference `dz` in the estimate's world axes is `-(e_x dy - e_y dx)` for the tilt error
+    /// `e`. Each is a scalar Kalman update, gated ([`FLOOR_GATE`]).
+    fn floor_tilt(&mut self, floor: &[[Option<[f64; 3]>; 2]; 2]) {
+        let r = self.params.floor_pair_std.powi(2);
+        let mut mean: [Option<[f64; 3]>; 2] = [None; 2];
+        for (foot, pts) in floor.iter().enumerate() {
+            if let [Some(a), Some(b)] = pts {
+                self.floor_pair(*a, *b, r);
+            }
+            mean[foot] = pts
+                .iter()
+                .flatten()
+                .fold(Vec3Sum::default(), Vec3Sum::add)
+                .mean();
+        }
+        if let [Some(a), Some(b)] = mean {
+            self.floor_pair(a, b, 2.0 * r);
+        }
+    }
+
+    fn floor_pair(&mut self, a: [f64; 3], b: [f64; 3], r: f64) {
+        let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+        let h = [d[1], -d[0]];
+        let [xx, xy, yy] = self.tilt_cov;
+        let ph = [xx * h[0] + xy * h[1], xy * h[0] + yy * h[1]];
+        let s = h[0] * ph[0] + h[1] * ph[1] + r;
+        let nu = -d[2];
+        if !(s.is_finite() && s > 0.0 && nu.is_finite()) || nu * nu > FLOOR_GATE * s {
+            return;
+        }
+        let k = [ph[0] / s, ph[1] / s];
+        self.tilt_cov = sym2([
+            xx - k[0] * ph[0],
+            xy - k[0] * ph[1],
+            xy - k[1] * ph[0],
+            yy - k[1] * ph[1],
+        ]);
+        self.rotate_world([k[0] * nu, k[1] * nu, 0.0]);
+    }
+
+    /// `quat <- exp(e) quat`: the orientation turned by the small world-frame rotation `e`.
+    fn rotate_world(&mut self, e: [f64; 3]) {
+        self.quat = quat_mul(quat_exp(e), self.quat);
+        normalize_quat(&mut self.quat);
+    }
+
+    /// The tilt error's standard deviation (world x, y), rad.
+    pub fn tilt_std(&self) -> [f64; 2] {
+        [
+            self.tilt_cov[0].max(0.0).sqrt(),
+            self.tilt_cov[2].max(0.0).sqrt(),
+        ]
     }
 
     /// Contact point `p` (CONTACT_POINTS order) relative to the pelvis origin, world axes.
@@ -615,11 +786,13 @@ impl Estimator {
             }
             && normalize_quat(&mut quat)
         {
-            self.quat = quat_mul(self.heading_offset, quat);
+            self.imu_att = Some(quat_mul(self.heading_offset, quat));
         } else {
+            self.imu_att = None;
             self.rejects.quat += 1;
         }
-        if s.gyro.iter().all(|x| x.is_finite()) {
+        self.gyro_fresh = s.gyro.iter().all(|x| x.is_finite());
+        if self.gyro_fresh {
             self.omega = s.gyro;
         } else {
             self.rejects.gyro += 1;
@@ -794,6 +967,55 @@ pub fn pelvis_pose(q: &[f64; NQ]) -> [f64; 6] {
     [q[0], q[1], q[2], r, p, y]
 }
 
+/// A 2x2 matrix (row-major) as a symmetric covariance `[xx, xy, yy]`, diagonal kept >= 0.
+fn sym2(m: [f64; 4]) -> Cov2 {
+    [m[0].max(0.0), 0.5 * (m[1] + m[2]), m[3].max(0.0)]
+}
+
+/// Sum and count of points, for a mean without allocation.
+#[derive(Default, Clone, Copy)]
+struct Vec3Sum {
+    sum: [f64; 3],
+    n: u32,
+}
+
+impl Vec3Sum {
+    fn add(mut self, p: &[f64; 3]) -> Self {
+        for (s, x) in self.sum.iter_mut().zip(p) {
+            *s += x;
+        }
+        self.n += 1;
+        self
+    }
+
+    fn mean(self) -> Option<[f64; 3]> {
+        (self.n > 0).then(|| self.sum.map(|x| x / f64::from(self.n)))
+    }
+}
+
+/// The unit quaternion of the rotation vector `v` (angle |v| about v).
+fn quat_exp(v: [f64; 3]) -> [f64; 4] {
+    let angle = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+    let h = 0.5 * angle;
+    // sin(h) / angle, with its limit 1/2 at zero.
+    let s = if angle > 1e-9 { h.sin() / angle } else { 0.5 };
+    [h.cos(), s * v[0], s * v[1], s * v[2]]
+}
+
+/// The rotation vector of a unit quaternion (the shorter way round).
+fn quat_log(q: [f64; 4]) -> [f64; 3] {
+    let sign = if q[0] < 0.0 { -1.0 } else { 1.0 };
+    let (w, x, y, z) = (sign * q[0], sign * q[1], sign * q[2], sign * q[3]);
+    let n = (x * x + y * y + z * z).sqrt();
+    // angle / sin(angle / 2), with its limit 2 at zero.
+    let f = if n > 1e-9 { 2.0 * n.atan2(w) / n } else { 2.0 };
+    [f * x, f * y, f * z]
+}
+
+fn quat_conj(q: [f64; 4]) -> [f64; 4] {
+    [q[0], -q[1], -q[2], -q[3]]
+}
+
 fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [
         a[1] * b[2] - a[2] * b[1],
@@ -868,8 +1090,12 @@ mod tests {
         // contact points on the floor) but for the roll, which lowers one foot by
         // 0.05 rad x 0.135 m: 7 mm; 1 cm bounds it.
         assert!((q[2] - k[2]).abs() < 0.01, "pelvis z {} vs {}", q[2], k[2]);
+        // The next update keeps the heading: the floor's tilt corrections (world x and y
+        // rotations; the feet here say the robot is level, 3 degrees from the IMU's roll)
+        // move the yaw only at second order.
         let (q, _) = est.update(&s, [true, true], 0.001);
-        assert!(quat_to_rpy([q[3], q[4], q[5], q[6]])[2].abs() < 1e-12);
+        let yaw = quat_to_rpy([q[3], q[4], q[5], q[6]])[2];
+        assert!(yaw.abs() < 1e-5, "yaw {yaw}");
     }
 
     #[test]
@@ -880,5 +1106,83 @@ mod tests {
         let (q, v) = est.state();
         assert!(q.iter().chain(&v).all(|x| x.is_finite()));
         assert_eq!(&q[3..7], &[1.0, 0.0, 0.0, 0.0]);
+    }
+
+    /// Sensors of the robot at rest at the keyframe's joint angles, the IMU reporting `quat`.
+    fn keyframe_sensors(quat: [f64; 4]) -> Sensors {
+        let mut s = Sensors {
+            imu_quat: quat,
+            accel: [0.0, 0.0, 9.81],
+            ..Sensors::default()
+        };
+        let k = cassie_generated::cassie::KEYFRAME_Q;
+        for leg in 0..2 {
+            for j in 0..4 {
+                s.motor_pos[5 * leg + j] = k[7 + 7 * leg + j];
+            }
+            s.joint_pos[3 * leg] = k[7 + 7 * leg + 4];
+            s.joint_pos[3 * leg + 1] = k[7 + 7 * leg + 5];
+            s.motor_pos[5 * leg + 4] = k[7 + 7 * leg + 6];
+        }
+        s
+    }
+
+    fn roll_quat(roll: f64) -> [f64; 4] {
+        [(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0]
+    }
+
+    /// Roll and pitch after 2 s standing on both feet with the IMU reporting `imu_roll`.
+    fn standing_tilt(imu_roll: f64, params: EstimatorParams) -> [f64; 2] {
+        let s = keyframe_sensors(roll_quat(imu_roll));
+        let mut est = Estimator::from_first_sample(&keyframe_sensors(roll_quat(0.0)), params);
+        let mut q = [0.0; NQ];
+        for _ in 0..2000 {
+            q = est.update(&s, [true, true], 0.001).0;
+        }
+        let [r, p, _] = quat_to_rpy([q[3], q[4], q[5], q[6]]);
+        [r, p]
+    }
+
+    /// The floor, not the IMU, decides the tilt of a robot standing on it: an IMU that reports
+    /// 0.4 deg of roll the robot does not have (the VN-100's roll/pitch error is 0.25 deg, its
+    /// bound 0.5) moves the estimate by less than 0.02 deg, the kinematics' resolution; without
+    /// the floor (uneven ground) the estimate follows the IMU.
+    #[test]
+    fn the_floor_corrects_the_imu_tilt() {
+        let level = standing_tilt(0.0, EstimatorParams::default());
+        let biased = standing_tilt(0.4f64.to_radians(), EstimatorParams::default());
+        for k in 0..2 {
+            assert!(
+                (biased[k] - level[k]).abs() < 0.02f64.to_radians(),
+                "axis {k}: {} vs {} deg",
+                biased[k].to_degrees(),
+                level[k].to_degrees()
+            );
+        }
+        let uneven = EstimatorParams {
+            flat_ground: false,
+            ..EstimatorParams::default()
+        };
+        // Without the floor the IMU's attitude is a weak measurement (its error is correlated
+        // over seconds): the estimate moves toward its roll, not to it, within 2 s.
+        let followed = standing_tilt(0.4f64.to_radians(), uneven)[0].to_degrees();
+        assert!((0.1..0.39).contains(&followed), "roll {followed} deg");
+    }
+
+    /// The orientation is the integrated gyro: with the IMU's attitude rejected (NaN), a
+    /// constant 0.5 rad/s yaw rate for 1 s turns the estimate by 0.5 rad.
+    #[test]
+    fn the_gyro_is_integrated_when_the_imu_attitude_is_bad() {
+        let mut s = keyframe_sensors([1.0, 0.0, 0.0, 0.0]);
+        let mut est = Estimator::from_first_sample(&s, EstimatorParams::default());
+        s.imu_quat = [f64::NAN; 4];
+        s.gyro = [0.0, 0.0, 0.5];
+        let mut q = [0.0; NQ];
+        for _ in 0..1000 {
+            q = est.update(&s, [false, false], 0.001).0;
+        }
+        let yaw = quat_to_rpy([q[3], q[4], q[5], q[6]])[2];
+        assert!((yaw - 0.5).abs() < 1e-9, "yaw {yaw}");
+        assert_eq!(est.rejects().quat, 1000);
     }
 }

@@ -487,21 +487,26 @@ fn control_path_does_not_allocate_and_timing() {
 fn estimator_tracks_the_pelvis_under_joint_pd_on_loaded_feet() {
     // Without noise (the encoders as Cassie's interface quantises them, exact here), and with
     // the model's declared sensor noise.
-    let (ep, ev) = joint_pd_estimate_errors(None);
-    // Measured: 3.4 mm, 0.018 m/s.
-    assert!(ep < 0.005, "position error {ep} m");
+    let (ep, ev, tilt) = joint_pd_estimate_errors(None);
+    // Measured: 5.3 mm, 0.019 m/s, 0.18 deg. The IMU is exact here, and the feet tip forward
+    // with the robot while both points stay within LIFT_M of the floor: the floor's toe-heel
+    // measurements read the feet's pitch as the pelvis's (0.01 deg without them, 3.5 mm). In
+    // walking the OSC holds the stance foot flat and they halve the pitch error (0.13 -> 0.07
+    // deg RMS walking sideways through Cassie's interface).
+    assert!(ep < 0.007, "position error {ep} m");
     assert!(ev < 0.05, "velocity error {ev} m/s");
+    assert!(tilt < 0.3f64.to_radians(), "tilt error {tilt} rad");
     // The model declares 2e-4 rad of white noise on the shin and tarsus encoders (16 times the
     // 18-bit resolution). Their rates are the difference of the angle over 1 ms, which carries
     // that noise as 0.28 rad/s per joint; with the estimator told of it (`params_for`) measured
-    // 3.6 mm, 0.031 m/s. Bounds: about twice that.
-    let (ep, ev) = joint_pd_estimate_errors(Some(3));
-    assert!(ep < 0.007, "position error {ep} m");
+    // 5.4 mm, 0.032 m/s (3.6 mm without the toe-heel tilt). Bounds: about 1.5 and 2 times that.
+    let (ep, ev, _) = joint_pd_estimate_errors(Some(3));
+    assert!(ep < 0.008, "position error {ep} m");
     assert!(ev < 0.06, "velocity error {ev} m/s");
 }
 
 /// Max pelvis position and velocity errors of the estimator over 0.8 s of the joint PD.
-fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64) {
+fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64, f64) {
     let mut sim = load();
     sim.set_noise(noise);
     let (q0, v0) = sim.ground_truth();
@@ -511,6 +516,7 @@ fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64) {
     ];
     let kd = [10.0, 10.0, 10.0, 10.0, 2.0, 10.0, 10.0, 10.0, 10.0, 2.0];
     let (mut ep, mut ev, mut fz_min) = (0.0f64, 0.0f64, f64::INFINITY);
+    let mut tilt = 0.0f64;
     for k in 0..800 {
         let s = sim.sensors();
         let tau: [f64; NU] = std::array::from_fn(|i| {
@@ -521,6 +527,11 @@ fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64) {
         let (q, v) = sim.ground_truth();
         ep = ep.max((0..3).map(|i| (qe[i] - q[i]).powi(2)).sum::<f64>().sqrt());
         ev = ev.max((0..3).map(|i| (ve[i] - v[i]).powi(2)).sum::<f64>().sqrt());
+        let (te, tt) = (
+            quat_to_rpy(qe[3..7].try_into().unwrap()),
+            quat_to_rpy(q[3..7].try_into().unwrap()),
+        );
+        tilt = tilt.max((te[0] - tt[0]).abs().max((te[1] - tt[1]).abs()));
         if k > 200 {
             let f = sim.contact_forces();
             fz_min = fz_min.min(f[0][2].min(f[1][2]));
@@ -528,13 +539,14 @@ fn joint_pd_estimate_errors(noise: Option<u64>) -> (f64, f64) {
     }
     eprintln!(
         "joint PD, 0.8 s, noise {noise:?}: position error max {:.2} mm, velocity error max \
-         {:.3} m/s, min foot fz after 0.2 s {fz_min:.0} N",
+         {:.3} m/s, tilt error max {:.3} deg, min foot fz after 0.2 s {fz_min:.0} N",
         ep * 1e3,
-        ev
+        ev,
+        tilt.to_degrees()
     );
     assert_eq!(sim.fall_check(), None);
     assert!(fz_min > 50.0, "feet should be loaded ({fz_min} N)");
-    (ep, ev)
+    (ep, ev, tilt)
 }
 
 /// Headless rendering through EGL (Mesa surfaceless). On a machine without libEGL the typed
