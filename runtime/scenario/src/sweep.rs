@@ -136,7 +136,7 @@ mod tests {
                 "solver clarabel",
                 "pelvis 0.85 m",
                 "pelvis 0.95 m",
-                "state estimated",
+                "state ground_truth",
                 "duration 13.0 s"
             ]
         );
@@ -145,7 +145,7 @@ mod tests {
         // Exactly the values the names show, as a user would write them.
         assert_eq!(vs[2].scenario.mujoco.pelvis_height_m, 0.85);
         assert_eq!(vs[3].scenario.mujoco.pelvis_height_m, 0.95);
-        assert_eq!(vs[4].scenario.mujoco.state, StateSource::Estimated);
+        assert_eq!(vs[4].scenario.mujoco.state, StateSource::GroundTruth);
         assert_eq!(vs[5].scenario.duration_s, 13.0);
         for v in &vs[1..] {
             assert_eq!(v.scenario.command, nominal.command);
