@@ -342,10 +342,10 @@ fn switches_to_stepping_to_avoid_and_back_to_standing() {
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // Measured: stepping from 4.3 s (reduced model 4.4 s), standing again from 9.1 s after 12
+    // Measured: stepping from 4.0 s (reduced model 4.4 s), standing again from 9.6 s after 14
     // steps (reduced 9.2 s); `cassie-avoid sweep`: 6 of 6 variants switch exactly twice.
     assert_steps_and_stands_again(&s, 3.0..6.0, 7.0..13.0);
-    // Measured 0.008 / 0.016 m/s RMS; bound 0.05 m/s, the walking target.
+    // Measured 0.005 / 0.007 m/s RMS; bound 0.05 m/s, the walking target.
     assert!(
         wb.estimator_heading_vel_rms_error_mps[0] < 0.05
             && wb.estimator_heading_vel_rms_error_mps[1] < 0.05,
@@ -361,8 +361,7 @@ fn the_mirrored_mode_switch_stands_again_too() {
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // Measured: stepping from 3.7 s, standing again from 10.1 s after 16 steps; sweep 5 of 6
-    // (the 0.85 m pelvis falls at 6.5 s).
+    // Measured: stepping from 3.9 s, standing again from 9.5 s after 14 steps; sweep 6 of 6.
     assert_steps_and_stands_again(&s, 3.0..6.0, 7.0..13.0);
 }
 
@@ -391,8 +390,8 @@ fn the_hardware_setup_with_the_large_radius_steps_and_stands_again() {
     assert_eq!(s.outcome, Outcome::S2StepAvoid, "fell: {:?}", wb.fall);
     let clearance = s.min_clearance_m.expect("an obstacle was present");
     assert!(clearance > 0.1, "min clearance {clearance} m");
-    // Measured: stepping from 5.5 s, standing again from 8.0 s after 6 steps; sweep 4 of 6
-    // (the 0.85 m pelvis collides at 8.7 s, the true state falls at 7.8 s).
+    // Measured: stepping from 5.4 s, standing again from 7.8 s after 6 steps; sweep 5 of 6
+    // (the true state falls at 10.5 s).
     assert_steps_and_stands_again(&s, 4.0..7.0, 6.5..12.0);
 }
 
