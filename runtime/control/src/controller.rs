@@ -40,7 +40,7 @@
 //! allocates nothing.
 
 use crate::command::Command;
-use crate::estimator::{Estimator, EstimatorParams, SpringContact, pelvis_pose};
+use crate::estimator::{Estimator, EstimatorParams, RejectCounts, SpringContact, pelvis_pose};
 use crate::mpc_worker::{MpcRequest, MpcResponse, MpcWorker, PlannerGone, RequestKind};
 use crate::obstacles::Tracks;
 use crate::osc::{OscController, OscError, OscReference, OscStatus};
@@ -348,6 +348,8 @@ pub struct Telemetry {
     pub speed_trim: [f64; 2],
     /// The gait's footholds (left, right).
     pub feet: [[f64; 2]; 2],
+    /// The estimator's rejected inputs so far (cumulative).
+    pub estimator_rejects: RejectCounts,
     /// CoM position and velocity of the state the controller used.
     pub com: [f64; 3],
     pub com_vel: [f64; 3],
@@ -864,6 +866,7 @@ impl Controller {
             cmd_vel: input.command.velocity_at(t_s),
             speed_trim: self.speed_trim.offset(),
             feet: self.gait.feet,
+            estimator_rejects: self.estimator.rejects(),
             com: com_c,
             com_vel: comv_c,
             com_ref,
@@ -929,6 +932,7 @@ impl Controller {
             cmd_vel: input.command.velocity_at(t_s),
             speed_trim: self.speed_trim.offset(),
             feet: self.gait.feet,
+            estimator_rejects: self.estimator.rejects(),
             com,
             com_vel,
             com_ref: nan2,

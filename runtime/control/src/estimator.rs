@@ -266,17 +266,36 @@ pub struct RejectCounts {
     pub gated: u64,
     /// Gate lock-outs ended by a steady foot ([`LOCKOUT_UPDATES`]). Not counted in `total`.
     pub lockouts: u64,
+    /// Updates whose integrated attitude disagreed with the IMU's by more than
+    /// [`ATTITUDE_RESET_RAD`] and was replaced by it (a gyro or IMU fault).
+    pub attitude_resets: u64,
 }
 
 impl RejectCounts {
     pub fn total(&self) -> u64 {
-        self.quat + self.gyro + self.accel + self.joints + self.dt + self.kinematics + self.output
+        self.quat
+            + self.gyro
+            + self.accel
+            + self.joints
+            + self.dt
+            + self.kinematics
+            + self.output
+            + self.attitude_resets
     }
 }
 
 /// Per-axis 2-state covariance `[[pp, pv], [pv, vv]]`, stored as `[pp, pv, vv]`; also the tilt
 /// error's `[[xx, xy], [xy, yy]]`.
 type Cov2 = [f64; 3];
+
+/// Largest disagreement between the integrated attitude and the IMU's that is an estimate's
+/// error and not a fault, rad: tilt and heading. The VN-100 bounds its roll/pitch error by
+/// 0.5 deg and its heading's by 2 deg, and the floor keeps the estimate's tilt within 0.1 deg;
+/// six times the IMU's bounds is a gyro (or IMU) fault, and the IMU's attitude is taken.
+pub const ATTITUDE_RESET_RAD: [f64; 2] = [
+    3.0 * std::f64::consts::PI / 180.0,
+    12.0 * std::f64::consts::PI / 180.0,
+];
 
 /// Chi-square with 1 degree of freedom at 99.9 %: the gate of a floor tilt measurement.
 const FLOOR_GATE: f64 = 10.8;
@@ -631,6 +650,16 @@ impl Estimator {
         // exp(e) = m q^-1: the rotation, world frame, that takes the estimate to the IMU's.
         let e = quat_log(quat_mul(m, quat_conj(self.quat)));
         if !e.iter().all(|x| x.is_finite()) {
+            return;
+        }
+        // Without this tick's gyro, or far from the IMU (a fault), the IMU's attitude is taken
+        // as it is.
+        let fault = e[0].hypot(e[1]) > ATTITUDE_RESET_RAD[0] || e[2].abs() > ATTITUDE_RESET_RAD[1];
+        if fault || !self.gyro_fresh {
+            self.rejects.attitude_resets += u64::from(fault);
+            self.quat = m;
+            let v = self.params.imu_tilt_std.powi(2);
+            self.tilt_cov = [v, 0.0, v];
             return;
         }
         let r = self.params.imu_tilt_std.powi(2) * 2.0 * self.params.imu_tilt_tau_s / dt;
@@ -1167,6 +1196,34 @@ mod tests {
         // over seconds): the estimate moves toward its roll, not to it, within 2 s.
         let followed = standing_tilt(0.4f64.to_radians(), uneven)[0].to_degrees();
         assert!((0.1..0.39).contains(&followed), "roll {followed} deg");
+    }
+
+    /// A gyro that fails finite (a wrong rate) turns the estimate away from the IMU's attitude
+    /// until [`ATTITUDE_RESET_RAD`], where the IMU's is taken; a non-finite gyro leaves the
+    /// attitude to the IMU.
+    #[test]
+    fn a_failed_gyro_falls_back_to_the_imu_attitude() {
+        let level = keyframe_sensors([1.0, 0.0, 0.0, 0.0]);
+        let params = EstimatorParams {
+            flat_ground: false,
+            ..EstimatorParams::default()
+        };
+        let mut est = Estimator::from_first_sample(&level, params);
+        let mut s = level;
+        s.gyro = [0.5, 0.0, 0.0];
+        let mut worst = 0.0f64;
+        for _ in 0..1000 {
+            let (q, _) = est.update(&s, [false, false], 0.001);
+            worst = worst.max(quat_to_rpy([q[3], q[4], q[5], q[6]])[0].abs());
+        }
+        assert!(worst < ATTITUDE_RESET_RAD[0] + 0.001, "roll {worst} rad");
+        // 0.5 rad/s crosses 3 deg every ~0.1 s.
+        assert!(est.rejects().attitude_resets >= 9, "{:?}", est.rejects());
+        s.gyro = [f64::NAN; 3];
+        s.imu_quat = roll_quat(0.2);
+        let (q, _) = est.update(&s, [false, false], 0.001);
+        let roll = quat_to_rpy([q[3], q[4], q[5], q[6]])[0];
+        assert!((roll - 0.2).abs() < 1e-9, "roll {roll}");
     }
 
     /// The orientation is the integrated gyro: with the IMU's attitude rejected (NaN), a

@@ -642,6 +642,7 @@ mod tests {
             solves: vec![],
             steps_taken: switches.len(),
             touchdowns: None,
+            estimator_rejects: None,
             robot_image: None,
             safety: SafetyLog::default(),
         };

@@ -40,6 +40,7 @@ pub struct Recorder {
     switches: Vec<crate::summary::Switch>,
     solves: Vec<crate::summary::SolveRecord>,
     touchdowns: crate::summary::TouchdownCounts,
+    estimator_rejects: crate::summary::EstimatorRejects,
     events: Vec<crate::summary::Event>,
     collided: Vec<bool>,
     whole_body: bool,
@@ -61,6 +62,7 @@ impl Recorder {
             switches: Vec::new(),
             solves: Vec::new(),
             touchdowns: Default::default(),
+            estimator_rejects: Default::default(),
             events: Vec::new(),
             collided: vec![false; sc.obstacles.len()],
             whole_body: false,
@@ -148,6 +150,7 @@ impl Recorder {
         };
         self.safety(t);
         self.whole_body = true;
+        self.estimator_rejects = t.estimator_rejects.into();
         let mpc = t.mpc.map(|m| {
             for s in m.solves.iter() {
                 self.solves.push(*s);
@@ -367,6 +370,7 @@ impl Recorder {
             solves: self.solves,
             steps_taken,
             touchdowns: self.whole_body.then_some(self.touchdowns),
+            estimator_rejects: self.whole_body.then_some(self.estimator_rejects),
             robot_image,
             safety: self.safety,
         }

@@ -49,6 +49,8 @@ pub struct RunResult {
     /// Backend `mujoco`: how the swing feet came down (None on the reduced model, whose feet
     /// land when and where placed).
     pub touchdowns: Option<TouchdownCounts>,
+    /// Backend `mujoco`: the estimator's rejected inputs over the run.
+    pub estimator_rejects: Option<EstimatorRejects>,
     /// Backend `mujoco` with a snapshot requested: the image written, or why not.
     pub robot_image: Option<Result<std::path::PathBuf, String>>,
     /// What the supervisor saw and did.
@@ -152,6 +154,42 @@ pub struct TouchdownCounts {
     pub early: usize,
     pub late: usize,
     pub undetected: usize,
+}
+
+/// The estimator's rejected inputs over a run ([`cassie_control::estimator::RejectCounts`]):
+/// non-finite or implausible sensor groups (`quat`, `gyro`, `accel`, `joints`), bad `dt`,
+/// skipped kinematics, replaced outputs, attitude resets (the integrated attitude far from the
+/// IMU's: a gyro or IMU fault), and, as filtering rather than bad input, gated foot
+/// measurements and gate lock-outs ended.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct EstimatorRejects {
+    pub quat: u64,
+    pub gyro: u64,
+    pub accel: u64,
+    pub joints: u64,
+    pub dt: u64,
+    pub kinematics: u64,
+    pub output: u64,
+    pub attitude_resets: u64,
+    pub gated: u64,
+    pub lockouts: u64,
+}
+
+impl From<cassie_control::estimator::RejectCounts> for EstimatorRejects {
+    fn from(r: cassie_control::estimator::RejectCounts) -> Self {
+        EstimatorRejects {
+            quat: r.quat,
+            gyro: r.gyro,
+            accel: r.accel,
+            joints: r.joints,
+            dt: r.dt,
+            kinematics: r.kinematics,
+            output: r.output,
+            attitude_resets: r.attitude_resets,
+            gated: r.gated,
+            lockouts: r.lockouts,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -401,6 +439,7 @@ pub struct WholeBodySummary {
     /// Why the run ended early, if it did (fall detector).
     pub fall: Option<String>,
     pub touchdowns: TouchdownCounts,
+    pub estimator_rejects: EstimatorRejects,
 }
 
 /// `a` wrapped into [-pi, pi].
@@ -540,6 +579,7 @@ fn whole_body_summary(r: &RunResult) -> Option<WholeBodySummary> {
             .count(),
         fall,
         touchdowns: r.touchdowns.unwrap_or_default(),
+        estimator_rejects: r.estimator_rejects.unwrap_or_default(),
     })
 }
 

@@ -206,12 +206,12 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
     assert!(s.simulated_s > 11.99, "ended at {} s", s.simulated_s);
-    // On the estimate through Cassie's interface: measured 1.48 m/s, lateral 0.055 m/s.
+    // On the estimate through Cassie's interface: measured 1.50 m/s, lateral 0.009 m/s.
     assert_tracks_within_10_percent(&s, [1.5, 0.0]);
-    // The estimator the controller runs on, in the heading frame: measured 0.033 / 0.039 /
-    // 0.019 m/s RMS and 0.25 / 0.19 / 0.19 m/s at most. Bounds: the 0.05 m/s RMS;
-    // 0.3 m/s at most, above the 0.2, which x does not meet yet (the largest errors
-    // are at touchdowns).
+    // The estimator the controller runs on, in the heading frame: measured 0.020 / 0.031 /
+    // 0.018 m/s RMS and 0.18 / 0.13 / 0.23 m/s at most. Bounds: the 0.05 m/s RMS;
+    // 0.3 m/s at most, above the 0.2, which z does not meet (a 10 ms spike as the
+    // trailing foot lifts off).
     for (k, (rms, max)) in wb
         .estimator_heading_vel_rms_error_mps
         .iter()
@@ -221,6 +221,34 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
         assert!(*rms < 0.05, "velocity RMS error axis {k}: {rms} m/s");
         assert!(*max < 0.3, "velocity max error axis {k}: {max} m/s");
     }
+    // The attitude: the floor keeps the tilt within the 1 degree (measured 0.02 / 0.07
+    // deg RMS; the 0.31 deg maximum is the first sample's, the VN-100's), and the integrated
+    // gyro the heading within 0.06 deg, with no attitude reset and no input rejected.
+    for (k, max) in wb.estimator_tilt_max_error_deg.iter().enumerate() {
+        assert!(*max < 1.0, "tilt error axis {k}: {max} deg");
+    }
+    assert!(
+        wb.estimator_tilt_rms_error_deg.iter().all(|x| *x < 0.2),
+        "{:?}",
+        wb.estimator_tilt_rms_error_deg
+    );
+    assert!(
+        wb.estimator_yaw_max_error_deg < 0.5,
+        "{}",
+        wb.estimator_yaw_max_error_deg
+    );
+    let rej = wb.estimator_rejects;
+    assert_eq!(
+        (
+            rej.quat,
+            rej.gyro,
+            rej.accel,
+            rej.joints,
+            rej.attitude_resets
+        ),
+        (0, 0, 0, 0, 0),
+        "{rej:?}"
+    );
     // Gait initiation: the weight shift before the first lift-off keeps the start from falling
     // sideways (measured 0.32 m/s at most in the first second; 0.76 without the shift).
     let vy_start = r
@@ -236,8 +264,9 @@ fn walks_forward_at_1_5_m_s_within_10_percent() {
     );
     // Reachability (specs/mpc/step.toml: |CoP - CoM| <= (0.8, 0.4) m at every node) holds for
     // the CoP applied at every tick of the walk. Both in the
-    // controller's frame: the estimate's position drifts from the plant's (0.2 m laterally by
-    // 8 s here), so the plant's CoM is not comparable. Tolerance: the CoM moves up to ~5 mm
+    // controller's frame: the estimate's position drifts from the plant's (2 cm by 12 s here;
+    // 0.2 m laterally by 8 s before the floor-corrected attitude), so the plant's CoM is not
+    // comparable. Tolerance: the CoM moves up to ~5 mm
     // between 200 Hz solves.
     for x in r.log.records.iter().filter(|x| x.mode == Mode::Step) {
         let d = [
