@@ -444,7 +444,7 @@ fn a_forward_push_steps_and_stands_again() {
     let s = run("push_step_forward");
     let wb = whole_body(&s);
     assert_eq!(s.outcome, Outcome::OkNoObstacle, "fell: {:?}", wb.fall);
-    // Measured: stepping from 3.2 s, 7 steps, standing from 6.2 s; sweep 5 of 6 (the 0.85 m
-    // pelvis falls at 4.5 s).
+    // Measured (60 N): stepping from 3.16 s, 6 steps, standing from 5.7 s; sweep 6 of 6, and
+    // 28 of 28 over IMU seeds 1-4 x pelvis heights 0.87-0.93 m.
     assert_steps_and_stands_again(&s, 3.0..3.5, 3.5..9.0);
 }
