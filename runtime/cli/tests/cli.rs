@@ -332,6 +332,7 @@ fn mujoco_run_writes_whole_body_outputs() {
         "summary.json",
         "torques.png",
         "contact_forces.png",
+        "pelvis_estimate_attitude.png",
         "com_tracking.png",
     ] {
         assert!(

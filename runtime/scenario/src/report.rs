@@ -423,8 +423,8 @@ type Chart<'a, 'b> =
 /// Writes `top_down.png`, `rho_input.png` and `velocity.png` into `dir` (created if missing) and
 /// returns their paths in that order; when records carry whole-body data (MuJoCo backend) also
 /// `torques.png`, `contact_forces.png` and, when the log has a plant's truth,
-/// `pelvis_estimate_position.png`, `pelvis_estimate_velocity.png` and `com_tracking.png`, in
-/// that order. Works for any log,
+/// `pelvis_estimate_position.png`, `pelvis_estimate_velocity.png`,
+/// `pelvis_estimate_attitude.png` and `com_tracking.png`, in that order. Works for any log,
 /// including an empty one.
 pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError> {
     ensure_font()?;
@@ -447,6 +447,7 @@ pub fn write_plots(log: &RunLog, dir: &Path) -> Result<Vec<PathBuf>, ReportError
                     plot_pelvis_position as PlotFn,
                 ),
                 ("pelvis_estimate_velocity.png", plot_pelvis_velocity),
+                ("pelvis_estimate_attitude.png", plot_pelvis_attitude),
                 ("com_tracking.png", plot_com_tracking),
             ]);
         }
@@ -1476,6 +1477,32 @@ fn plot_pelvis_velocity(log: &RunLog, path: &Path) -> PlotResult {
     plot_time_panels(log, path, "Pelvis velocity: estimate vs truth", panels)
 }
 
+/// The estimate's attitude error (estimate minus truth: roll, pitch, yaw), degrees, one panel per
+/// angle: a few hundredths of a degree against a pelvis that sways by degrees, so the error is
+/// drawn, not the two angles.
+fn plot_pelvis_attitude(log: &RunLog, path: &Path) -> PlotResult {
+    let panels = ["roll", "pitch", "yaw"]
+        .iter()
+        .enumerate()
+        .map(|(k, a)| Panel {
+            y_desc: format!("{a} error [deg]"),
+            series: vec![series(
+                "estimate - truth",
+                EST_COLOR,
+                false,
+                wb_series(log, |w| {
+                    let d = w.pelvis_est[3 + k] - w.pelvis_true[3 + k];
+                    // Wrapped into [-180, 180) degrees: a yaw near +-pi must not read as 360.
+                    ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                        - std::f64::consts::PI)
+                        .to_degrees()
+                }),
+            )],
+        })
+        .collect();
+    plot_time_panels(log, path, "Pelvis attitude: estimate minus truth", panels)
+}
+
 /// Whole-body CoM against its reference per axis; the z panel also shows the pelvis height and
 /// its reference.
 fn plot_com_tracking(log: &RunLog, path: &Path) -> PlotResult {
@@ -1892,6 +1919,7 @@ mod tests {
                 "contact_forces.png",
                 "pelvis_estimate_position.png",
                 "pelvis_estimate_velocity.png",
+                "pelvis_estimate_attitude.png",
                 "com_tracking.png"
             ]
         );
