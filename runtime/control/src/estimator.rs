@@ -1095,20 +1095,8 @@ mod tests {
         let roll: f64 = 0.05;
         let qz = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
         let qx = [(roll / 2.0).cos(), (roll / 2.0).sin(), 0.0, 0.0];
-        let mut s = Sensors {
-            imu_quat: quat_mul(qz, qx),
-            accel: [0.0, 0.0, 9.81],
-            ..Sensors::default()
-        };
+        let s = keyframe_sensors(quat_mul(qz, qx));
         let k = cassie_generated::cassie::KEYFRAME_Q;
-        for leg in 0..2 {
-            for j in 0..4 {
-                s.motor_pos[5 * leg + j] = k[7 + 7 * leg + j];
-            }
-            s.joint_pos[3 * leg] = k[7 + 7 * leg + 4];
-            s.joint_pos[3 * leg + 1] = k[7 + 7 * leg + 5];
-            s.motor_pos[5 * leg + 4] = k[7 + 7 * leg + 6];
-        }
         let mut est = Estimator::from_first_sample(&s, EstimatorParams::default());
         let (q, _) = est.state();
         let rpy = quat_to_rpy([q[3], q[4], q[5], q[6]]);
