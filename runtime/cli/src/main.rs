@@ -38,10 +38,15 @@ enum Cmd {
     /// Run a scenario in simulation and write its logs, summary and plots.
     Run(RunArgs),
     /// Run a scenario and nearby variants (other QP solver, pelvis 5 cm lower and higher, the
-    /// other state source, 30 % longer) and print whether each ends as the scenario does.
+    /// other state source, 30 % longer; with --seeds N also N other IMU error seeds) and print
+    /// whether each ends as the scenario does.
     Sweep {
         /// Scenario file (TOML).
         scenario: PathBuf,
+        /// Also run the scenario with the next N seeds of the simulated IMU's errors
+        /// (`[mujoco] sensor_seed`; MuJoCo with `robot_io = "cassie"` only).
+        #[arg(long, value_name = "N", default_value_t = 0)]
+        seeds: u64,
     },
     /// Run the paper's Table I: the mode-switch scenario for W_avoid (stand.w_avoid) in
     /// {500, 1500, 2500, 3500, 4500} x theta_ub in {0.01, 0.05, 0.1, 0.2}, W_target 2500, cells in
@@ -323,7 +328,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
         Cmd::Run(args) => run(args),
-        Cmd::Sweep { scenario } => sweep(&scenario),
+        Cmd::Sweep { scenario, seeds } => sweep(&scenario, seeds),
         Cmd::Table1(args) => table1(args),
         Cmd::Pushes(args) => pushes(args),
         Cmd::SimServer(args) => sim_server(*args),
@@ -474,10 +479,17 @@ fn print_pictures(
 
 /// `cassie-avoid sweep`: each variant's row is printed as soon as it has run (a sweep of a
 /// MuJoCo scenario takes several times its duration).
-fn sweep(path: &std::path::Path) -> ExitCode {
+fn sweep(path: &std::path::Path, seeds: u64) -> ExitCode {
     let sc = match load(path) {
         Ok(sc) => sc,
         Err(code) => return code,
+    };
+    let variants = match cassie_scenario::sweep::variants_with_seeds(&sc, seeds) {
+        Ok(v) => v,
+        Err(e) => {
+            eprintln!("error: {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
     };
     let mut stdout = std::io::stdout().lock();
     let _ = writeln!(stdout, "{}: sweep", sc.name);
@@ -485,10 +497,7 @@ fn sweep(path: &std::path::Path) -> ExitCode {
     let mut nominal = None;
     let mut others = Vec::new();
     // variants() puts the nominal scenario first.
-    for (i, v) in cassie_scenario::sweep::variants(&sc)
-        .into_iter()
-        .enumerate()
-    {
+    for (i, v) in variants.into_iter().enumerate() {
         let outcome = match cassie_sim::simulate(&v.scenario, |_| {}) {
             Ok((_, s)) => {
                 let _ = writeln!(stdout, "{}", cassie_scenario::sweep::row(&v.name, &s));

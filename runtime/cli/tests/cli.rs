@@ -396,6 +396,21 @@ fn sweep_tabulates_the_variants_of_a_scenario() {
         "3 of 3 variants end as the nominal run does (S1)"
     );
 
+    // Sensor seeds need simulated sensors: the reduced model has none.
+    let out = run(&[
+        "sweep".as_ref(),
+        scenario.as_os_str(),
+        "--seeds".as_ref(),
+        "2".as_ref(),
+    ]);
+    assert_no_panic(&out);
+    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
+    assert!(
+        text(&out.stderr).contains("--seeds needs a MuJoCo scenario"),
+        "{}",
+        describe(&out)
+    );
+
     let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
     let out = run(&["sweep".as_ref(), fixture.as_os_str()]);
     assert_no_panic(&out);

@@ -4,9 +4,11 @@
 //! MuJoCo run between walking and falling, so one passing run says little about a change. A
 //! sweep runs the scenario as written and variants a user could plausibly have written instead
 //! (the other QP solver, a pelvis 5 cm lower or higher, the other state source, a longer run)
-//! and reports whether each ends as the nominal run does.
+//! and reports whether each ends as the nominal run does. On request it adds runs with other
+//! seeds of the simulated IMU's errors: the same robot with another VN-100, whose attitude error
+//! alone flipped whole sets of runs (README, "The attitude from the floor").
 
-use crate::scenario::{Backend, Linearization, Scenario, SolverChoice, StateSource};
+use crate::scenario::{Backend, Linearization, RobotIo, Scenario, SolverChoice, StateSource};
 use crate::summary::{Outcome, Summary};
 
 /// Pelvis height change of the height variants, metres.
@@ -25,6 +27,42 @@ fn as_written(x: f64, per_unit: f64) -> f64 {
 pub struct Variant {
     pub name: String,
     pub scenario: Scenario,
+}
+
+/// Why a sweep cannot add sensor-seed variants to a scenario.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum SeedsError {
+    #[error("--seeds needs a MuJoCo scenario (the reduced model has no sensors)")]
+    NotMujoco,
+    #[error(
+        "--seeds needs `[mujoco] robot_io = \"cassie\"`: the ideal interface's sensors are exact, so every seed runs the same"
+    )]
+    IdealSensors,
+}
+
+/// The nominal scenario first, then its variants (each differs from it in one setting), then
+/// `seeds` runs with the IMU error seeds after the scenario's own (`[mujoco] sensor_seed`).
+pub fn variants_with_seeds(sc: &Scenario, seeds: u64) -> Result<Vec<Variant>, SeedsError> {
+    let mut out = variants(sc);
+    if seeds == 0 {
+        return Ok(out);
+    }
+    if sc.backend != Backend::Mujoco {
+        return Err(SeedsError::NotMujoco);
+    }
+    if sc.mujoco.robot_io != RobotIo::Cassie {
+        return Err(SeedsError::IdealSensors);
+    }
+    for k in 1..=seeds {
+        let seed = sc.mujoco.sensor_seed.wrapping_add(k);
+        let mut v = sc.clone();
+        v.mujoco.sensor_seed = seed;
+        out.push(Variant {
+            name: format!("sensor seed {seed}"),
+            scenario: v,
+        });
+    }
+    Ok(out)
 }
 
 /// The nominal scenario first, then its variants (each differs from it in one setting).
@@ -153,6 +191,39 @@ mod tests {
         }
         let lipm = variants(&load("specs/scenarios/mode_switch.toml"));
         assert_eq!(lipm[2].name, "linearization current_com");
+    }
+
+    /// `--seeds`: the IMU seeds after the scenario's own, nothing else changed; refused where
+    /// sensors have no errors to seed.
+    #[test]
+    fn seed_variants_change_only_the_sensor_seed() {
+        let sc = load("specs/scenarios/mujoco/walk_forward.toml");
+        let vs = variants_with_seeds(&sc, 2).unwrap();
+        assert_eq!(vs.len(), variants(&sc).len() + 2);
+        let tail: Vec<_> = vs[vs.len() - 2..].iter().collect();
+        assert_eq!(tail[0].name, "sensor seed 2");
+        assert_eq!(tail[1].name, "sensor seed 3");
+        for (v, seed) in tail.iter().zip([2, 3]) {
+            let mut back = v.scenario.clone();
+            assert_eq!(back.mujoco.sensor_seed, seed);
+            back.mujoco.sensor_seed = sc.mujoco.sensor_seed;
+            assert_eq!(format!("{back:?}"), format!("{sc:?}"));
+        }
+        assert_eq!(
+            variants_with_seeds(&sc, 0).unwrap().len(),
+            variants(&sc).len()
+        );
+        let lipm = load("specs/scenarios/mode_switch.toml");
+        assert_eq!(
+            variants_with_seeds(&lipm, 1).unwrap_err(),
+            SeedsError::NotMujoco
+        );
+        let mut ideal = sc.clone();
+        ideal.mujoco.robot_io = RobotIo::Ideal;
+        assert_eq!(
+            variants_with_seeds(&ideal, 1).unwrap_err(),
+            SeedsError::IdealSensors
+        );
     }
 
     #[test]
