@@ -663,27 +663,11 @@ impl Estimator {
             return;
         }
         let r = self.params.imu_tilt_std.powi(2) * 2.0 * self.params.imu_tilt_tau_s / dt;
-        let [xx, xy, yy] = self.tilt_cov;
-        let (s11, s12, s22) = (xx + r, xy, yy + r);
-        let det = s11 * s22 - s12 * s12;
         let mut corr = [0.0; 3];
-        if det.is_finite() && det > 0.0 {
-            // K = P S^-1 (2x2), correction K e_xy, P+ = (I - K) P.
-            let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
-            let k = [
-                xx * i11 + xy * i12,
-                xx * i12 + xy * i22,
-                xy * i11 + yy * i12,
-                xy * i12 + yy * i22,
-            ];
-            corr[0] = k[0] * e[0] + k[1] * e[1];
-            corr[1] = k[2] * e[0] + k[3] * e[1];
-            self.tilt_cov = sym2([
-                (1.0 - k[0]) * xx - k[1] * xy,
-                (1.0 - k[0]) * xy - k[1] * yy,
-                -k[2] * xx + (1.0 - k[3]) * xy,
-                -k[2] * xy + (1.0 - k[3]) * yy,
-            ]);
+        if let Some((cov, c)) = kalman2(self.tilt_cov, [r, r], [e[0], e[1]]) {
+            self.tilt_cov = cov;
+            corr[0] = c[0];
+            corr[1] = c[1];
         }
         if self.params.heading_tau_s > 0.0 {
             corr[2] = e[2] * (dt / self.params.heading_tau_s).min(1.0);
@@ -739,14 +723,6 @@ impl Estimator {
         normalize_quat(&mut self.quat);
     }
 
-    /// The tilt error's standard deviation (world x, y), rad.
-    pub fn tilt_std(&self) -> [f64; 2] {
-        [
-            self.tilt_cov[0].max(0.0).sqrt(),
-            self.tilt_cov[2].max(0.0).sqrt(),
-        ]
-    }
-
     /// Contact point `p` (CONTACT_POINTS order) relative to the pelvis origin, world axes.
     fn point_rel(&self, p: usize) -> [f64; 3] {
         std::array::from_fn(|k| self.tick.contact_pos[3 * p + k])
@@ -782,28 +758,14 @@ impl Estimator {
 
     /// Measurement update of axis `k` with `z = [p, v]`, `H = I`, `R = diag(rp, rv)`.
     fn kf_update(&mut self, k: usize, zp: f64, zv: f64, rp: f64, rv: f64) {
-        let [pp, pv, vv] = self.cov[k];
-        // S = P + R, K = P S^-1.
-        let (s11, s12, s22) = (pp + rp, pv, vv + rv);
-        let det = s11 * s22 - s12 * s12;
-        if !(det.is_finite() && det > 0.0) {
+        let innovation = [zp - self.pos[k], zv - self.vel[k]];
+        let Some((cov, corr)) = kalman2(self.cov[k], [rp, rv], innovation) else {
             self.rejects.kinematics += 1;
             return;
-        }
-        let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
-        let k11 = pp * i11 + pv * i12;
-        let k12 = pp * i12 + pv * i22;
-        let k21 = pv * i11 + vv * i12;
-        let k22 = pv * i12 + vv * i22;
-        let (ep, ev) = (zp - self.pos[k], zv - self.vel[k]);
-        self.pos[k] += k11 * ep + k12 * ev;
-        self.vel[k] += k21 * ep + k22 * ev;
-        // P+ = (I - K) P, symmetrised.
-        let npp = (1.0 - k11) * pp - k12 * pv;
-        let npv_a = (1.0 - k11) * pv - k12 * vv;
-        let npv_b = -k21 * pp + (1.0 - k22) * pv;
-        let nvv = -k21 * pv + (1.0 - k22) * vv;
-        self.cov[k] = [npp.max(0.0), 0.5 * (npv_a + npv_b), nvv.max(0.0)];
+        };
+        self.pos[k] += corr[0];
+        self.vel[k] += corr[1];
+        self.cov[k] = cov;
     }
 
     fn take_imu(&mut self, s: &Sensors) {
@@ -1001,6 +963,32 @@ fn sym2(m: [f64; 4]) -> Cov2 {
     [m[0].max(0.0), 0.5 * (m[1] + m[2]), m[3].max(0.0)]
 }
 
+/// One Kalman update of a 2-state `x` with covariance `p`, `H = I`, `R = diag(r)`, and the
+/// innovation `z - x`: the posterior covariance (symmetrised, diagonal kept >= 0) and the
+/// correction to add to `x`. `None` when `S = P + R` is not positive definite.
+fn kalman2(p: Cov2, r: [f64; 2], innovation: [f64; 2]) -> Option<(Cov2, [f64; 2])> {
+    let [p11, p12, p22] = p;
+    // S = P + R, K = P S^-1.
+    let (s11, s12, s22) = (p11 + r[0], p12, p22 + r[1]);
+    let det = s11 * s22 - s12 * s12;
+    if !(det.is_finite() && det > 0.0) {
+        return None;
+    }
+    let (i11, i12, i22) = (s22 / det, -s12 / det, s11 / det);
+    let k11 = p11 * i11 + p12 * i12;
+    let k12 = p11 * i12 + p12 * i22;
+    let k21 = p12 * i11 + p22 * i12;
+    let k22 = p12 * i12 + p22 * i22;
+    let [e1, e2] = innovation;
+    let corr = [k11 * e1 + k12 * e2, k21 * e1 + k22 * e2];
+    // P+ = (I - K) P, symmetrised.
+    let n11 = (1.0 - k11) * p11 - k12 * p12;
+    let n12_a = (1.0 - k11) * p12 - k12 * p22;
+    let n12_b = -k21 * p11 + (1.0 - k22) * p12;
+    let n22 = -k21 * p12 + (1.0 - k22) * p22;
+    Some(([n11.max(0.0), 0.5 * (n12_a + n12_b), n22.max(0.0)], corr))
+}
+
 /// Sum and count of points, for a mean without allocation.
 #[derive(Default, Clone, Copy)]
 struct Vec3Sum {
@@ -1023,7 +1011,7 @@ impl Vec3Sum {
 }
 
 /// The unit quaternion of the rotation vector `v` (angle |v| about v).
-fn quat_exp(v: [f64; 3]) -> [f64; 4] {
+pub fn quat_exp(v: [f64; 3]) -> [f64; 4] {
     let angle = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
     let h = 0.5 * angle;
     // sin(h) / angle, with its limit 1/2 at zero.

@@ -111,15 +111,8 @@ impl Vn100 {
 
 /// `q * exp(e / 2)`: `q` turned by the small rotation vector `e` in its own (IMU) frame.
 fn rotate_body(q: [f64; 4], e: [f64; 3]) -> [f64; 4] {
-    let angle = (e[0] * e[0] + e[1] * e[1] + e[2] * e[2]).sqrt();
-    let (s, c) = if angle > 0.0 {
-        let h = 0.5 * angle;
-        (h.sin() / angle, h.cos())
-    } else {
-        (0.5, 1.0)
-    };
-    let d = [c, s * e[0], s * e[1], s * e[2]];
-    cassie_control::estimator::quat_mul(q, d)
+    use cassie_control::estimator::{quat_exp, quat_mul};
+    quat_mul(q, quat_exp(e))
 }
 
 #[cfg(test)]
