@@ -40,7 +40,8 @@ pub struct Recorder {
     switches: Vec<crate::summary::Switch>,
     solves: Vec<crate::summary::SolveRecord>,
     touchdowns: crate::summary::TouchdownCounts,
-    estimator_rejects: crate::summary::EstimatorRejects,
+    /// The latest tick's (the counts are cumulative).
+    estimator_rejects: cassie_control::estimator::RejectCounts,
     events: Vec<crate::summary::Event>,
     collided: Vec<bool>,
     whole_body: bool,
@@ -150,7 +151,7 @@ impl Recorder {
         };
         self.safety(t);
         self.whole_body = true;
-        self.estimator_rejects = t.estimator_rejects.into();
+        self.estimator_rejects = t.estimator_rejects;
         let mpc = t.mpc.map(|m| {
             for s in m.solves.iter() {
                 self.solves.push(*s);
@@ -370,7 +371,7 @@ impl Recorder {
             solves: self.solves,
             steps_taken,
             touchdowns: self.whole_body.then_some(self.touchdowns),
-            estimator_rejects: self.whole_body.then_some(self.estimator_rejects),
+            estimator_rejects: self.whole_body.then_some(self.estimator_rejects.into()),
             robot_image,
             safety: self.safety,
         }

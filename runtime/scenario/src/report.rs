@@ -1490,11 +1490,9 @@ fn plot_pelvis_attitude(log: &RunLog, path: &Path) -> PlotResult {
                 "estimate - truth",
                 EST_COLOR,
                 false,
+                // Wrapped: a yaw near +-pi must not read as 360 degrees.
                 wb_series(log, |w| {
-                    let d = w.pelvis_est[3 + k] - w.pelvis_true[3 + k];
-                    // Wrapped into [-180, 180) degrees: a yaw near +-pi must not read as 360.
-                    ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
-                        - std::f64::consts::PI)
+                    crate::summary::wrap_angle(w.pelvis_est[3 + k] - w.pelvis_true[3 + k])
                         .to_degrees()
                 }),
             )],

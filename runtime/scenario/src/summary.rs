@@ -443,7 +443,7 @@ pub struct WholeBodySummary {
 }
 
 /// `a` wrapped into [-pi, pi].
-fn wrap_angle(a: f64) -> f64 {
+pub(crate) fn wrap_angle(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
 }
 
