@@ -1109,7 +1109,8 @@ impl Controller {
             self.gait.just_touched_down = false;
         }
         if g.mode == Mode::Step {
-            // The planner's clock at the request (0 after a switch) plus the time since.
+            // The planner's clock at the request (a switch's first-step offset after a
+            // switch) plus the time since.
             let elapsed = (self.gait.t_in_step - p.t_in_step).max(0.0);
             let since_request = if out.switch.is_some() {
                 t_s - p.t_request_s
@@ -1141,7 +1142,7 @@ impl Controller {
                 // Double support under a CoP toward the swing foot (the CoM accelerates toward
                 // the stance foot) and at the capture point along x (the CoM comes to rest).
                 self.shift = Some(shift);
-                self.gait.t_in_step = 0.0;
+                self.gait.t_in_step = crate::planner::switch_first_step_t_in();
                 self.segment = Some(Segment {
                     t0: t_s,
                     x0: [[com[0], comv[0]], [com[1], comv[1]]],

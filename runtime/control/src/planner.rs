@@ -24,6 +24,23 @@ use cassie_support::{
 
 /// Nominal lateral distance between the feet while stepping, metres (Cassie's stance width).
 pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
+
+/// Nodes of the step grid that the first step after a stand-to-step switch skips: that step
+/// starts one node into the step period (0.3 s instead of 0.4 s, planned by the phase-1
+/// stepping MPC), because a push is what usually makes the switch and the capture point runs
+/// away while the foot is in the air. MuJoCo pushes of 0.2 s, one run per force (50-200 N),
+/// largest survived per direction against a full first step: on the estimate forward 90 ->
+/// 100 N and left 90 -> 100 N, on the true state left and right 90 -> 100 N, the other four
+/// unchanged; the seven switching scenarios over IMU seeds 1-4 x 7 pelvis heights ended as
+/// they should in 196 of 196 runs. Skipping two nodes (a 0.2 s first step) fell at 50 N
+/// backward.
+pub const SWITCH_FIRST_STEP_NODES: usize = 1;
+
+/// The step clock at a stand-to-step switch: the first step's time already elapsed, s.
+pub fn switch_first_step_t_in() -> f64 {
+    SWITCH_FIRST_STEP_NODES as f64 * mpc::STAND.dt_s
+}
+
 /// A support at most this much narrower than the starting stance counts as a standing stance;
 /// a narrower one (stepping in place narrows the feet) is widened by a return step before the
 /// robot stands on it, m.
@@ -858,7 +875,7 @@ impl Planner {
         let t_in = if self.gait.mode == Mode::Step {
             self.gait.t_in_step
         } else {
-            0.0
+            phase_node as f64 * mpc::STAND.dt_s
         };
         self.fill_common(
             Which::Step(i),
@@ -927,12 +944,13 @@ impl Planner {
                 }
                 if self.allow_stepping
                     && self.above_count >= self.switch_hold
-                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0, tracks, command)
+                    && let Some((side, i)) =
+                        self.cheaper_first_step(t_s, x0, SWITCH_FIRST_STEP_NODES, tracks, command)
                 {
                     let g = &mut self.gait;
                     g.mode = Mode::Step;
                     g.stance = side;
-                    g.t_in_step = 0.0;
+                    g.t_in_step = switch_first_step_t_in();
                     self.above_count = 0;
                     self.below_count = 0;
                     self.adopt_step_plan(t_s, i);
@@ -959,7 +977,7 @@ impl Planner {
                 let touchdown = self.allow_return_to_stand && self.gait.just_touched_down;
                 self.gait.just_touched_down = false;
                 if std::mem::take(&mut self.choose_first_stance)
-                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0, tracks, command)
+                    && let Some((side, i)) = self.cheaper_first_step(t_s, x0, 0, tracks, command)
                 {
                     self.gait.stance = side;
                     self.adopt_step_plan(t_s, i);
@@ -1040,23 +1058,25 @@ impl Planner {
             return None;
         }
         self.tick_solves = TickSolves::default();
-        let (side, _) = self.cheaper_first_step(t_s, x0, tracks, command)?;
+        let (side, _) = self.cheaper_first_step(t_s, x0, 0, tracks, command)?;
         self.gait.stance = side;
         self.choose_first_stance = false;
         Some(side)
     }
 
-    /// The stance side whose first stepping plan (phase 0) is cheaper, and that plan's solver.
+    /// The stance side whose first stepping plan (at `phase_node`) is cheaper, and that plan's
+    /// solver.
     fn cheaper_first_step(
         &mut self,
         t_s: f64,
         x0: [f64; 4],
+        phase_node: usize,
         tracks: &Tracks,
         command: &Command,
     ) -> Option<(Side, usize)> {
         let mut best: Option<(Side, usize, f64)> = None;
         for s in [Side::Left, Side::Right] {
-            if let Some((i, o)) = self.solve_step(t_s, x0, s, 0, tracks, command)
+            if let Some((i, o)) = self.solve_step(t_s, x0, s, phase_node, tracks, command)
                 && best.is_none_or(|b| o.total_cmp(&b.2).is_lt())
             {
                 best = Some((s, i, o));
@@ -1213,6 +1233,57 @@ mod tests {
         let mut p = Planner::new(&PlannerConfig::default(), [0.0, 0.0], start).unwrap();
         p.mpc_tick(0.0, x, &Tracks::default(), &Command::Hold);
         assert_eq!(p.failures, 0);
+    }
+
+    /// A push that makes the planner step (the CoM at 0.6 m/s, on the LIPM): the first step
+    /// starts one node into the step period, planned by the phase-1 stepping MPCs (both sides
+    /// solved, no phase-0 one), and touches down 0.3 s after the switch, not 0.4 s.
+    #[test]
+    fn the_first_step_after_a_switch_is_one_node_short() {
+        let start = [[0.0, 0.135], [0.0, -0.135]];
+        let mut p = Planner::new(&PlannerConfig::default(), [0.0, 0.0], start).unwrap();
+        let w = mpc::STAND.omega2.sqrt();
+        let (mut x, mut cop) = ([0.0, 0.6, 0.0, 0.0], [0.0; 2]);
+        let dt = 0.001;
+        let mut switched = None;
+        for k in 0..1000 {
+            let t = k as f64 * dt;
+            if k % 5 == 0 {
+                let o = p.mpc_tick(t, x, &Tracks::default(), &Command::Hold);
+                cop = o.cop;
+                if let Some(s) = o.switch {
+                    if s.to == Mode::Step {
+                        assert!(switched.is_none());
+                        switched = Some(t);
+                        assert!((p.gait.t_in_step - 0.1).abs() < 1e-12);
+                        for st in &p.steps {
+                            let VariantKind::Step { phase_node, .. } = st.mpc.kind else {
+                                continue;
+                            };
+                            assert_eq!(
+                                st.last_solve.is_some(),
+                                phase_node == 1,
+                                "{:?}",
+                                st.mpc.kind
+                            );
+                        }
+                    } else {
+                        break;
+                    }
+                }
+            }
+            for a in 0..2 {
+                (x[2 * a], x[2 * a + 1]) =
+                    cassie_support::mpc::lipm_flow(w, dt, x[2 * a], x[2 * a + 1], cop[a]);
+            }
+            if p.gait.advance_clock(dt).is_some() {
+                let t_switch = switched.expect("a touchdown only after the switch");
+                let first = t + dt - t_switch;
+                assert!((first - 0.3).abs() < 1.5 * dt, "first step {first} s");
+                return;
+            }
+        }
+        panic!("no touchdown (switched at {switched:?})");
     }
 
     /// Stepping in place on a narrow support near the held point (the state stepping in place
