@@ -28,12 +28,14 @@ pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
 /// Nodes of the step grid that the first step after a stand-to-step switch skips: that step
 /// starts one node into the step period (0.3 s instead of 0.4 s, planned by the phase-1
 /// stepping MPC), because a push is what usually makes the switch and the capture point runs
-/// away while the foot is in the air. MuJoCo pushes of 0.2 s, one run per force (50-200 N),
-/// largest survived per direction against a full first step: on the estimate forward 90 ->
-/// 100 N and left 90 -> 100 N, on the true state left and right 90 -> 100 N, the other four
-/// unchanged; the seven switching scenarios over IMU seeds 1-4 x 7 pelvis heights ended as
-/// they should in 196 of 196 runs. Skipping two nodes (a 0.2 s first step) fell at 50 N
-/// backward.
+/// away while the foot is in the air. MuJoCo pushes of 0.2 s at 30-100 N in 10 N steps, 150
+/// and 200 N, forward, backward, left and right, one run each: 60 of 80 survived against 56
+/// with a full first step (estimate 28 against 27, true state 32 against 29). The largest push
+/// survived went up 10 N in four of the eight direction x state cells and 50 N in one (true
+/// state forward, 100 -> 150 N); backward on the estimate it went down from 70 to 50 N (60 N
+/// now falls, 70 N still survives). The seven switching scenarios over IMU seeds 1-4 x 7 pelvis
+/// heights ended as they should in 196 of 196 runs. Skipping two nodes (a 0.2 s first step)
+/// fell at 50 N backward.
 pub const SWITCH_FIRST_STEP_NODES: usize = 1;
 
 /// The step clock at a stand-to-step switch: the first step's time already elapsed, s.
