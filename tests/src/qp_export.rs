@@ -219,6 +219,13 @@ pub fn run_peers(root: &Path, python: Option<PathBuf>, extra: &[&str], sequences
         .status();
     match status {
         Ok(s) if s.success() => {}
+        // peers.py exits 1 when a peer fails or misses the objective bound (its own rows are
+        // printed all the same): the peer's result, not this bench's.
+        Ok(s) if s.code() == Some(1) => eprintln!(
+            "peers: a peer failed or missed the accuracy bound (the ACCURACY/STATUS lines \
+             above); {} exited with {s}",
+            script.display()
+        ),
         Ok(s) => eprintln!("peers: {} exited with {s}", script.display()),
         Err(e) => eprintln!(
             "peers: cannot run {} ({e}); `cargo xtask setup` installs the venv",
