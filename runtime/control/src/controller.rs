@@ -108,8 +108,14 @@ pub const SWITCH_SHIFT_COP_FRACTION: f64 = 0.75;
 /// step must come soon: against 0.3 s, the largest push survived on the estimate through
 /// Cassie's interface went forward 50 -> 70 N (sideways unchanged) and on the true state
 /// backward 50 -> 90 N (forward 100 -> 60 N, 100 N still survived); a pelvis-height sweep of
-/// nine scenarios on the estimate ended as they should in 49 of 72 runs against 48.
-pub const SWITCH_SHIFT_MAX_S: f64 = 0.15;
+/// nine scenarios on the estimate ended as they should in 49 of 72 runs against 48. With the
+/// first step one node short ([`crate::planner::SWITCH_FIRST_STEP_NODES`]), 0.1 s against
+/// 0.15 s: of 80 pushes (30-200 N, four directions, estimate and true state) 66 survived
+/// against 60, backward on the estimate 50 -> 150 N and on the true state 90 -> 100 N, no
+/// direction worse (0.05 s: 64). The seven switching scenarios over IMU seeds 1-4 x 7 pelvis
+/// heights ended as they should in 196 of 196 runs, MuJoCo Table I 12 of 20 cells on the
+/// estimate and 9 on the true state, as with 0.15 s.
+pub const SWITCH_SHIFT_MAX_S: f64 = 0.1;
 /// Time over which a sway's amplitude fades in (the reference starts at rest).
 pub const SWAY_FADE_S: f64 = 2.0;
 /// Plan requests remembered while unanswered (real time can post before the last is answered).
