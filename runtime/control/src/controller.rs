@@ -1148,7 +1148,8 @@ impl Controller {
                 // Double support under a CoP toward the swing foot (the CoM accelerates toward
                 // the stance foot) and at the capture point along x (the CoM comes to rest).
                 self.shift = Some(shift);
-                self.gait.t_in_step = crate::planner::switch_first_step_t_in();
+                // The clock holds the planner's first-step offset through the shift.
+                self.gait.t_in_step = g.t_in_step;
                 self.segment = Some(Segment {
                     t0: t_s,
                     x0: [[com[0], comv[0]], [com[1], comv[1]]],

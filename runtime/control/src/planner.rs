@@ -39,7 +39,7 @@ pub const NOMINAL_STEP_WIDTH_M: f64 = 0.25;
 pub const SWITCH_FIRST_STEP_NODES: usize = 1;
 
 /// The step clock at a stand-to-step switch: the first step's time already elapsed, s.
-pub fn switch_first_step_t_in() -> f64 {
+fn switch_first_step_t_in() -> f64 {
     SWITCH_FIRST_STEP_NODES as f64 * mpc::STAND.dt_s
 }
 
