@@ -397,28 +397,16 @@ fn sweep_tabulates_the_variants_of_a_scenario() {
     );
 
     // Sensor seeds need simulated sensors: the reduced model has none.
-    let out = run(&[
-        "sweep".as_ref(),
-        scenario.as_os_str(),
-        "--seeds".as_ref(),
-        "2".as_ref(),
-    ]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
-    assert!(
-        text(&out.stderr).contains("--seeds needs a MuJoCo scenario"),
-        "{}",
-        describe(&out)
+    let scenario = scenario.to_str().unwrap();
+    assert_rejected(
+        &["sweep", scenario, "--seeds", "2"],
+        "--seeds needs a MuJoCo scenario",
     );
 
     let fixture = workspace_root().join("tests/fixtures/bad_scenarios/danger_below_radius.toml");
-    let out = run(&["sweep".as_ref(), fixture.as_os_str()]);
-    assert_no_panic(&out);
-    assert_eq!(out.status.code(), Some(2), "{}", describe(&out));
-    assert!(
-        text(&out.stderr).contains("danger_radius is smaller than radius"),
-        "{}",
-        describe(&out)
+    assert_rejected(
+        &["sweep", fixture.to_str().unwrap()],
+        "danger_radius is smaller than radius",
     );
 }
 
